@@ -365,6 +365,9 @@ class DKIterationDesign(_GammaSearch):
     # Constant D for the first K step, one positive value per block but the last (mu does not depend on
     # it; it conditions the first H-infinity problem, like the beam paper's 1e-7 factors of its weights).
     initial_d: list[float] | None = None
+    # "d": the D step fits D only, real blocks treated as complex (the ball paper). "dg": D-G-K, the G
+    # scalings of the mixed upper bound are fitted too and used in the K step (synthesis/dgk.py).
+    scalings: Literal["d", "dg"] = "d"
 
     @field_validator("initial_d")
     @classmethod
