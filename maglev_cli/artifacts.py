@@ -162,8 +162,21 @@ def _write_design(group: h5py.Group, d: DesignResult) -> None:
         write_verification(group.create_group(f"verification/{level}"), v)
     for case, sim in d.simulations.items():
         _write_simulation(group.create_group(f"simulation/{case}"), sim)
+    for study_name, values in d.studies.items():
+        _write_study(group.create_group(study_name), values)
     if d.stage_times:
         _set_attrs(group, {f"time_{k}_s": float(v) for k, v in d.stage_times.items()})
+
+
+def _write_study(group: h5py.Group, values: Mapping[str, object]) -> None:
+    """Arrays (ndim >= 1) as datasets, everything else as attributes."""
+    attrs = {}
+    for key, value in values.items():
+        if isinstance(value, np.ndarray) and value.ndim >= 1:
+            group.create_dataset(key, data=value)
+        else:
+            attrs[key] = value
+    _set_attrs(group, attrs)
 
 
 def _write_reference(group: h5py.Group, r: ReferenceResult) -> None:

@@ -202,10 +202,10 @@ def assemble(
     exo_names = [_decl(t)[0] for t in spec.exogenous]
     ctrl_names = [_decl(t)[0] for t in spec.control]
     structure, perf = _structure(uncertainty, spec, exo_names, free, lambda r, w: reference(r, w).width, key)
-    block_ws = {b.w for b in uncertainty}
-    block_zs = {b.z for b in uncertainty}
-    w_order = [b.w for b in uncertainty] + [nm for nm in exo_names if nm not in block_ws]
-    z_refs = [b.z for b in uncertainty] + [e for e in spec.errors if e not in block_zs]
+    block_ws = [nm for b in uncertainty for nm in _names(b.w)]
+    block_zs = [nm for b in uncertainty for nm in _names(b.z)]
+    w_order = block_ws + [nm for nm in exo_names if nm not in block_ws]
+    z_refs = block_zs + [e for e in spec.errors if e not in block_zs]
 
     in_cols, input_names = [], []
     for nm in w_order + ctrl_names:
@@ -255,16 +255,19 @@ def _structure(uncertainty, spec, exo_names, free, width_of, key):
     blocks, perf = [], []
     seen_w, seen_z = set(), set()
     for i, b in enumerate(uncertainty):
-        if b.w not in exo_names:
-            raise SpecError(f"uncertainty[{i}].w", f"{b.w!r} is not listed in {key}.exogenous")
-        if b.z not in spec.errors:
-            raise SpecError(f"uncertainty[{i}].z", f"{b.z!r} is not listed in {key}.errors")
-        if b.w in seen_w or b.z in seen_z:
+        ws, zs = _names(b.w), _names(b.z)
+        for w in ws:
+            if w not in exo_names:
+                raise SpecError(f"uncertainty[{i}].w", f"{w!r} is not listed in {key}.exogenous")
+        for z in zs:
+            if z not in spec.errors:
+                raise SpecError(f"uncertainty[{i}].z", f"{z!r} is not listed in {key}.errors")
+        if seen_w.intersection(ws) or seen_z.intersection(zs) or len(set(ws)) < len(ws) or len(set(zs)) < len(zs):
             raise SpecError(f"uncertainty[{i}]", f"block {b.name!r} shares a channel with an earlier block")
-        seen_w.add(b.w)
-        seen_z.add(b.z)
-        n_w = free[b.w][1]
-        n_z = width_of(b.z, f"uncertainty[{i}].z")
+        seen_w.update(ws)
+        seen_z.update(zs)
+        n_w = sum(free[w][1] for w in ws)
+        n_z = sum(width_of(z, f"uncertainty[{i}].z") for z in zs)
         if b.kind != "complex_full" and n_w != n_z:
             raise SpecError(
                 f"uncertainty[{i}].kind",
@@ -283,6 +286,11 @@ def _structure(uncertainty, spec, exo_names, free, width_of, key):
             "(declare the performance channels as a complex_full block with performance: true)",
         )
     return BlockStructure.of(blocks), tuple(perf)
+
+
+def _names(signals: str | Sequence[str]) -> list[str]:
+    """A block's ``w`` or ``z``: one signal name or a list of names (stacked in order)."""
+    return [signals] if isinstance(signals, str) else list(signals)
 
 
 def _block_diag(mats: list[np.ndarray]) -> np.ndarray:

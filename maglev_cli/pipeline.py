@@ -84,56 +84,101 @@ def build_systems(
     return out
 
 
+def design_system_overrides(spec: Spec, design_key: str | None) -> dict:
+    """A design's ``systems`` overrides, with its ``r`` applied to every disturbance filter."""
+    if not design_key:
+        return {}
+    design = spec.designs[design_key]
+    overrides = dict(design.systems)
+    r = getattr(design, "r", None)
+    if r is not None:
+        for name, form in {**spec.systems, **design.systems}.items():
+            if form.disturbance_filter is not None:
+                overrides[name] = form.model_copy(
+                    update={"disturbance_filter": form.disturbance_filter.model_copy(update={"r": r})}
+                )
+    return overrides
+
+
+def disturbance_filters(spec: Spec, design_key: str | None = None) -> dict:
+    """The uncertain disturbance filters of the spec by name (:class:`~maglev_cli.plants.unbalance.UncertainFilter`)."""
+    entries = {**spec.systems, **design_system_overrides(spec, design_key)}
+    return {name: f.disturbance_filter.build() for name, f in entries.items() if f.disturbance_filter is not None}
+
+
 def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | None = None) -> GeneralizedPlant:
     """Assemble P for the spec (with a design's ``systems`` overrides, if any).
 
-    With uncertain physical parameters the plant's LFT channels are wired in
-    automatically: exogenous ``w_delta_<name>`` and errors ``z_delta_<name>``
-    ahead of the spec's own, and one real scalar block per parameter ahead of
-    the ``uncertainty`` list (Delta closes w_delta = delta z_delta).
+    Uncertainty channels that belong to a model are wired in automatically,
+    ahead of the spec's own channels and blocks (Delta closes
+    ``w_delta = delta z_delta``):
+
+    - uncertain physical parameters of the plant: exogenous ``w_delta_<name>``,
+      errors ``z_delta_<name>``, one real scalar block per parameter;
+    - a ``disturbance_filter`` system ``F``: ``w_delta_F`` and ``z_delta_F``, one
+      repeated real scalar block ``delta_F`` (the interconnection uses only its
+      ``w -> v`` path).
     """
-    overrides = spec.designs[design_key].systems if design_key else {}
+    overrides = design_system_overrides(spec, design_key)
     systems = build_systems(spec, overrides, override_key=f"designs.{design_key}.systems")
     for i, b in enumerate(spec.uncertainty):
         if b.kind == "real_scalar":
             raise SpecError(
                 f"uncertainty[{i}].kind",
                 "a real scalar block belongs to a physical parameter, not to a dynamic channel: declare it under "
-                "plant.uncertain_parameters and it is added to the structure automatically",
+                "plant.uncertain_parameters (or use a disturbance_filter system) and it is added to the structure "
+                "automatically",
             )
+    ic, unc = spec.interconnection, list(spec.uncertainty)
+    filters = disturbance_filters(spec, design_key)
+    for name in reversed([c.system for c in ic.blocks if c.system in filters]):
+        f = filters[name]
+        ic, unc = _with_lft_channels(ic, unc, name, [(f"delta_{name}", f.n_p)], f.n_channels, f.n_channels,
+                                     f"systems.{name}")
     if plant.interconnection_system is None:
         systems["plant"] = plant.system
-        return assemble(spec.interconnection, systems, spec.uncertainty)
+        return assemble(ic, systems, unc)
     systems["plant"] = plant.interconnection_system
-    ic, unc = _with_parameter_channels(spec.interconnection, spec.uncertainty, plant)
+    blocks = [(b.name, b.n_z) for b in plant.real_blocks]
+    ic, unc = _with_lft_channels(ic, unc, "plant", blocks, len(plant.interconnection_inputs),
+                                 len(plant.interconnection_outputs), "plant.uncertain_parameters",
+                                 input_names=plant.interconnection_inputs)
     return assemble(ic, systems, unc)
 
 
-def _with_parameter_channels(ic, uncertainty, plant: PlantModel):
-    """The interconnection with the plant's w_delta/z_delta channels and real blocks added."""
+def _with_lft_channels(ic, uncertainty, system: str, blocks, n_in: int, n_out: int, source: str,
+                       input_names=None):
+    """The interconnection with the LFT channels of ``system`` and its real blocks added.
+
+    ``system`` has inputs ``[w_delta (blocks); physical (n_in)]`` and outputs
+    ``[z_delta (blocks); physical (n_out)]``; the spec connects only the physical ones.
+    ``blocks`` lists ``(name, size)`` of its real scalar blocks (repeated when size > 1).
+    """
     from .spec import BlockConnection, UncertaintyBlockSpec
 
-    blocks = plant.real_blocks
-    n_dz = sum(b.n_z for b in blocks)
-    names = [b.name.removeprefix("delta_") for b in blocks]
-    uses = [i for i, c in enumerate(ic.blocks) if c.system == "plant"]
+    if not blocks:
+        return ic, uncertainty
+    n_dz = sum(n for _, n in blocks)
+    names = [b.removeprefix("delta_") for b, _ in blocks]
+    uses = [i for i, c in enumerate(ic.blocks) if c.system == system]
     if len(uses) != 1:
-        raise SpecError("interconnection.blocks", f"the plant must appear exactly once (found {len(uses)})")
+        raise SpecError("interconnection.blocks", f"{system!r} must appear exactly once (found {len(uses)}): its "
+                        "uncertainty channels are wired in automatically")
     conn = ic.blocks[uses[0]]
-    if len(conn.input) != len(plant.interconnection_inputs):
+    if input_names is not None and len(conn.input) != n_in:
         raise SpecError(
             f"interconnection.blocks[{uses[0]}].input",
-            f"the plant model takes inputs {list(plant.interconnection_inputs)}; give one signal for each",
+            f"the plant model takes inputs {list(input_names)}; give one signal for each",
         )
     internal = f"{conn.output}__with_delta"
-    w_decls = [f"w_delta_{n}" if b.n_w == 1 else f"w_delta_{n}[{b.n_w}]" for n, b in zip(names, blocks)]
-    new_conn = BlockConnection(system="plant", input=[d.split("[")[0] for d in w_decls] + list(conn.input), output=internal)
+    w_decls = [f"w_delta_{n}" if k == 1 else f"w_delta_{n}[{k}]" for n, (_, k) in zip(names, blocks)]
+    new_conn = BlockConnection(system=system, input=[d.split("[")[0] for d in w_decls] + list(conn.input), output=internal)
     sums = dict(ic.sums)
-    sums[conn.output] = [f"{internal}[{n_dz}:{n_dz + len(plant.interconnection_outputs)}]"]
+    sums[conn.output] = [f"{internal}[{n_dz}:{n_dz + n_out}]"]
     offset = 0
-    for n, b in zip(names, blocks):
-        sums[f"z_delta_{n}"] = [f"{internal}[{offset}:{offset + b.n_z}]"]
-        offset += b.n_z
+    for n, (_, k) in zip(names, blocks):
+        sums[f"z_delta_{n}"] = [f"{internal}[{offset}:{offset + k}]"]
+        offset += k
     new_ic = ic.model_copy(
         update={
             "exogenous": w_decls + list(ic.exogenous),
@@ -143,8 +188,8 @@ def _with_parameter_channels(ic, uncertainty, plant: PlantModel):
         }
     )
     real = [
-        UncertaintyBlockSpec(name=b.name, kind="real_scalar", w=f"w_delta_{n}", z=f"z_delta_{n}", source="plant.uncertain_parameters")
-        for n, b in zip(names, blocks)
+        UncertaintyBlockSpec(name=b, kind="real_scalar", w=f"w_delta_{n}", z=f"z_delta_{n}", source=source)
+        for n, (b, _) in zip(names, blocks)
     ]
     return new_ic, real + list(uncertainty)
 
@@ -167,9 +212,11 @@ def run_design(
     design = spec.designs[name]
     grid = _grid_settings(spec.analysis)
     times: dict[str, float] = {}
-    systems = build_systems(spec, design.systems, override_key=f"designs.{name}.systems")
+    systems = build_systems(spec, design_system_overrides(spec, name), override_key=f"designs.{name}.systems")
     with timed(f"{name}: synthesis ({design.method})", times, progress):
-        result = synthesize(name, design, gp, grid, progress, plant=plant, systems=systems)
+        filters = disturbance_filters(spec, name)
+        time_varying = any(f.time_varying for f in filters.values()) if filters else True
+        result = synthesize(name, design, gp, grid, progress, plant=plant, systems=systems, time_varying=time_varying)
     K = result.controller
     verification = dict(result.verification)
     messages = list(result.messages)
@@ -202,6 +249,10 @@ def run_design(
             )
         changes["simulations"] = sims
     attrs = dict(result.attrs)
+    for fname, f in filters.items():  # the design's own disturbance model (the paper's study: one design per r)
+        prefix = "" if len(filters) == 1 else f"{fname}_"
+        attrs.update({f"{prefix}r": f.r, f"{prefix}zeta": f.zeta, f"{prefix}kappa": f.kappa,
+                      f"{prefix}omega0": f.omega0})
     if spec.nonlinear is not None:
         from .stages import nonlinear_stage
 
@@ -210,6 +261,9 @@ def run_design(
             nl_sims, nl_attrs = nonlinear_stage(spec, controllers, progress)
         changes["simulations"] = {**changes.get("simulations", {}), **nl_sims}
         attrs.update(nl_attrs)
+    if spec.disturbance_study is not None:
+        with timed(f"{name}: disturbance study", times, progress):
+            changes["studies"] = {"disturbance": _disturbance_study(spec, plant, K, design, filters)}
     changes["attrs"] = attrs
     return replace(
         result,
@@ -218,6 +272,47 @@ def run_design(
         stage_times={k.split(": ", 1)[-1].split(" ")[0]: v for k, v in times.items()},
         **changes,
     )
+
+
+def _disturbance_study(spec: Spec, plant: PlantModel, K, design, filters) -> dict:
+    """The AMB paper's Figs. 5-9 for one controller (:mod:`maglev_cli.disturbance_study`)."""
+    import numpy as np
+
+    from .disturbance_study import StudySettings, study
+
+    ds = spec.disturbance_study
+    f = spec.systems[ds.filter].disturbance_filter
+    if ds.output >= plant.system.noutputs:
+        raise SpecError("disturbance_study.output", f"the plant has {plant.system.noutputs} outputs")
+    W_T = build_systems(spec)[ds.W_T] if ds.W_T else None
+    st = StudySettings(
+        omega0=f.frequency, zoom=ds.zoom, output=ds.output, drift_r=ds.drift.r, drift_period=ds.drift.period,
+        t_final=ds.drift.t_final, dt=ds.drift.dt, eccentricity=ds.drift.eccentricity, tilt=ds.drift.tilt,
+        speeds_rpm=np.linspace(ds.speeds_rpm[0], ds.speeds_rpm[1], ds.n_speeds), W_T=W_T,
+        parameters=dict(spec.plant.parameters),
+    )
+    r = filters[ds.filter].r if ds.filter in filters and design.method == "robust_lmi" else None
+    return study(plant.system, K, st, r)
+
+
+def _compare_with_nominal(spec: Spec, designs: list[DesignResult], progress: Progress) -> list[DesignResult]:
+    """Each robust design's sensitivity in its band against the nominal (hinf_lmi) design's (Fig. 6)."""
+    from .disturbance_study import band_comparison
+
+    nominal = next((d for d in designs if d.method == "hinf_lmi" and "disturbance" in d.studies), None)
+    if nominal is None:
+        return designs
+    out = []
+    for d in designs:
+        r = d.attrs.get("r")
+        if d is not nominal and "disturbance" in d.studies and r:
+            frac = band_comparison(nominal.studies["disturbance"], d.studies["disturbance"], float(r))
+            st = {**d.studies["disturbance"], "band_fraction_below_nominal": frac, "nominal_design": nominal.name}
+            progress(f"  {d.name} (r = {r:g}): sigma_max(S) below the nominal design's on {frac:.0%} of "
+                     f"[omega0 (1 - r), omega0 (1 + r)]")
+            d = replace(d, studies={**d.studies, "disturbance": st})
+        out.append(d)
+    return out
 
 
 def analyze_reference(spec: Spec, name: str, gp: GeneralizedPlant) -> ReferenceResult:
@@ -262,10 +357,13 @@ def run_spec(spec: Spec, spec_text: str, progress: Progress = _quiet) -> RunResu
         progress(line)
     designs = []
     for name, d in spec.designs.items():
-        gp = build_generalized_plant(spec, plant, name) if d.systems and spec.interconnection else gp_shared
+        own = d.systems or getattr(d, "r", None) is not None
+        gp = build_generalized_plant(spec, plant, name) if own and spec.interconnection else gp_shared
         t0 = time.perf_counter()
         designs.append(run_design(spec, name, gp, plant, progress))
         times[f"design_{name}"] = time.perf_counter() - t0
+    if spec.disturbance_study is not None:
+        designs = _compare_with_nominal(spec, designs, progress)
     references = []
     if spec.references:
         with timed("references", times, progress):

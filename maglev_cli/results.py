@@ -38,6 +38,10 @@ class VerificationResult:
     dt: float | None = None
     d_scales: np.ndarray | None = None  # (n_blocks, F): the upper bound's D scalings, input to the D step
     complex_upper: np.ndarray | None = None  # with real blocks: the upper bound with every block complex
+    # with real blocks: the mixed (D,G) bound's own scalings, a consistent pair for the D-G-K step
+    # (MuBoundsResult.d_scales / g_scales: g normalized by mu_upper at each frequency)
+    mixed_d_scales: np.ndarray | None = None  # (n_blocks, F)
+    g_scales: np.ndarray | None = None  # (n_blocks, F), zero on complex blocks
 
     @property
     def peak_index(self) -> int:
@@ -118,6 +122,8 @@ class DesignResult:
     simulations: Mapping[str, "SimulationResult"] = field(default_factory=dict)
     stage_times: Mapping[str, float] = field(default_factory=dict)
     messages: tuple[str, ...] = ()
+    # Named analyses stored as one group each (designs/<design>/<name>/): arrays as datasets, scalars as attrs.
+    studies: Mapping[str, Mapping[str, object]] = field(default_factory=dict)
     two_dof: bool = False  # controller takes [r; y] (u = K [r; y]) instead of e = r - y
     detail: object = None  # method-specific synthesis result for later stages (not stored)
 

@@ -119,7 +119,44 @@ class SecondOrderForm(_Strict):
         return -ln / math.sqrt(math.pi**2 + ln**2)
 
 
-LTI_FORMS = ("ss", "tf", "zpk", "corners", "second_order", "gain")
+class DisturbanceFilterForm(_Strict):
+    """Uncertain sinusoidal-disturbance filter of Dietz, Balini, Scherer, eqs. (24)-(27).
+
+    A sinusoid of frequency ``omega0 (1 + delta)``, ``|delta| <= r``, per channel, as
+    an LFT with a repeated real scalar (:mod:`maglev_cli.plants.unbalance`). In the
+    interconnection the system maps the exogenous ``w`` to the disturbance ``v``; its
+    uncertainty channels and the real block ``delta_<name>`` are wired in
+    automatically, like the blocks of uncertain plant parameters.
+    """
+
+    omega0: float | None = Field(None, gt=0)
+    speed_rpm: float | None = Field(None, gt=0)
+    r: float = Field(ge=0.0, lt=1.0)
+    zeta: float = Field(1e-5, gt=0.0, lt=1.0)
+    kappa: float = Field(0.01, ge=0.0)
+    channels: int = Field(4, ge=1, le=64)
+    time_varying: bool = True
+
+    @model_validator(mode="after")
+    def _one_frequency(self) -> "DisturbanceFilterForm":
+        if (self.omega0 is None) == (self.speed_rpm is None):
+            raise ValueError("give exactly one of omega0 (rad/s) or speed_rpm")
+        return self
+
+    @property
+    def frequency(self) -> float:
+        """Nominal disturbance frequency omega0 in rad/s."""
+        return self.omega0 if self.omega0 is not None else self.speed_rpm * 2.0 * math.pi / 60.0
+
+    def build(self):
+        """The :class:`~maglev_cli.plants.unbalance.UncertainFilter`."""
+        from .plants.unbalance import disturbance_filter
+
+        return disturbance_filter(self.frequency, self.r, zeta=self.zeta, kappa=self.kappa,
+                                  n_channels=self.channels, time_varying=self.time_varying)
+
+
+LTI_FORMS = ("ss", "tf", "zpk", "corners", "second_order", "gain", "disturbance_filter")
 
 
 class LTISpec(_Strict):
@@ -135,6 +172,7 @@ class LTISpec(_Strict):
     corners: CornerForm | None = None
     second_order: SecondOrderForm | None = None
     gain: float | Matrix | None = None
+    disturbance_filter: DisturbanceFilterForm | None = None
     factor: float = 1.0
     source: str = ""
 
@@ -163,6 +201,8 @@ class LTISpec(_Strict):
                 so = self.second_order
                 wn, z = so.omega_n, so.damping
                 sys = systems.transfer_function([so.gain * wn**2], [1.0, 2.0 * z * wn, wn**2])
+            elif self.disturbance_filter is not None:
+                sys = self.disturbance_filter.build().system  # inputs [p; w], outputs [q; v]
             else:
                 sys = systems.static_gain(self.gain)
         except (ModelError, ValueError) as exc:
@@ -290,12 +330,15 @@ class InterconnectionSpec(_Strict):
 
 
 class UncertaintyBlockSpec(_Strict):
-    """One block of the structure: which exogenous signal it drives (w) and which error it sees (z)."""
+    """One block of the structure: which exogenous signal(s) it drives (w) and which error(s) it sees (z).
+
+    A list of names stacks the signals in order (a performance block over several errors).
+    """
 
     name: str
     kind: Literal["complex_scalar", "complex_full", "real_scalar"]
-    w: str
-    z: str
+    w: str | list[str]
+    z: str | list[str]
     performance: bool = False
     source: str = ""
 
@@ -408,11 +451,53 @@ class LoopShaping2DofDesign(_DesignBase):
     max_bisection_steps: int = Field(60, ge=1, le=200)
 
 
-MU_METHODS = ("hinf_riccati", "dk_iteration")
+class _LMIDesign(_DesignBase):
+    """Settings shared by the LMI syntheses (:mod:`maglev_cli.synthesis.lmi`).
+
+    ``r`` replaces the radius of every ``disturbance_filter`` in ``systems`` for this
+    design (the paper's study: one design per r). ``solver_options`` are merged over
+    the defaults per solver (``CLARABEL``, ``SCS``).
+    """
+
+    r: float | None = Field(None, ge=0.0, lt=1.0)
+    gamma_margin: float = Field(0.01, gt=0.0, le=1.0)
+    absorb_weight: bool = True
+    solver_options: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    check_grid: int = Field(21, ge=3, le=401)
+
+
+class HinfLMIDesign(_LMIDesign):
+    """Nominal H-infinity synthesis by LMIs (uncertainty channels closed at delta = 0)."""
+
+    method: Literal["hinf_lmi"]
+
+
+class RobustLMIDesign(_LMIDesign):
+    """Robust synthesis of Theorem 2 (Dietz, Balini, Scherer) with static or dynamic D/G multipliers.
+
+    ``multipliers: dynamic`` uses frequency-dependent multipliers with poles
+    ``multiplier_poles`` (rad/s); they hold for time-invariant delta only.
+    """
+
+    method: Literal["robust_lmi"]
+    multipliers: Literal["static", "dynamic"] = "static"
+    multiplier_poles: list[float] | None = None
+
+    @field_validator("multiplier_poles")
+    @classmethod
+    def _positive_poles(cls, v):
+        if v is not None and (not v or any(not x > 0 for x in v)):
+            raise ValueError("give positive pole frequencies (rad/s)")
+        return v
+
+
+LMI_METHODS = ("hinf_lmi", "robust_lmi")
+MU_METHODS = ("hinf_riccati", "dk_iteration") + LMI_METHODS
 LOOP_SHAPING_METHODS = ("loop_shaping", "loop_shaping_2dof")
 
 DesignSpec = Annotated[
-    Union[HinfRiccatiDesign, DKIterationDesign, LoopShapingDesign, LoopShaping2DofDesign],
+    Union[HinfRiccatiDesign, DKIterationDesign, LoopShapingDesign, LoopShaping2DofDesign, HinfLMIDesign,
+          RobustLMIDesign],
     Field(discriminator="method"),
 ]
 
@@ -467,6 +552,39 @@ class SimulationSpec(_Strict):
         if self.input_disturbance is None and self.reference is None:
             raise ValueError("give input_disturbance or reference (a step amplitude)")
         return self
+
+
+class DriftSpec(_Strict):
+    """Unbalance of drifting frequency (the AMB paper's Fig. 7): ``delta(t) = r sin(2 pi t / period)``.
+
+    ``eccentricity`` (m) and ``tilt`` (rad) are the unbalance amplitudes (the paper: 0.01 mm, 0.01 rad).
+    """
+
+    r: float = Field(0.01, ge=0.0, lt=1.0)
+    period: float = Field(2.0, gt=0.0)
+    t_final: float = Field(4.0, gt=0.0, le=60.0)
+    dt: float = Field(2.0e-4, gt=0.0, le=0.01)
+    eccentricity: float = Field(1.0e-5, ge=0.0)
+    tilt: float = Field(0.01, ge=0.0)
+
+
+class DisturbanceStudySpec(_Strict):
+    """Disturbance-rejection and robustness study of every design (the AMB paper, Figs. 5-9).
+
+    ``filter`` names the disturbance_filter in ``systems`` whose omega0 is the
+    disturbance frequency; ``zoom`` is the half-width of the zoomed sensitivity,
+    relative to omega0; ``output`` the gap shown (0: r1). ``W_T`` names the
+    robust-stability weight of Fig. 8; ``speeds_rpm`` = [start, stop] and
+    ``n_speeds`` the rotor-speed range of Fig. 9.
+    """
+
+    filter: str
+    zoom: float = Field(0.06, gt=0.0, lt=1.0)
+    output: int = Field(0, ge=0)
+    drift: DriftSpec = Field(default_factory=DriftSpec)
+    W_T: str | None = None
+    speeds_rpm: tuple[float, float] = (0.0, 10000.0)
+    n_speeds: int = Field(41, ge=2, le=2001)
 
 
 class NonlinearSpec(_Strict):
@@ -535,6 +653,7 @@ class Spec(_Strict):
     simulation: SimulationSpec | None = None
     nonlinear: NonlinearSpec | None = None
     sweeps: dict[str, SweepSpec] = Field(default_factory=dict)
+    disturbance_study: DisturbanceStudySpec | None = None
 
     @model_validator(mode="after")
     def _names(self) -> "Spec":
@@ -559,6 +678,17 @@ class Spec(_Strict):
                     raise ValueError(f"designs.{k}.discretize: not available for loop-shaping designs yet")
         if self.nonlinear is not None and self.plant.model != "levitated_ball":
             raise ValueError("nonlinear: the nonlinear simulation exists for plant.model levitated_ball only")
+        ds = self.disturbance_study
+        if ds is not None:
+            if self.plant.model != "spindle_amb":
+                raise ValueError("disturbance_study: exists for plant.model spindle_amb only (it uses the unbalance "
+                                 "input and the rotor speed)")
+            if ds.filter not in self.systems or self.systems[ds.filter].disturbance_filter is None:
+                raise ValueError(f"disturbance_study.filter: {ds.filter!r} is not a disturbance_filter in systems")
+            if ds.W_T is not None and ds.W_T not in self.systems:
+                raise ValueError(f"disturbance_study.W_T: {ds.W_T!r} is not a name in systems")
+            if not ds.speeds_rpm[0] < ds.speeds_rpm[1]:
+                raise ValueError("disturbance_study.speeds_rpm: give [start, stop] with start < stop")
         for k, sw in self.sweeps.items():
             if sw.design not in self.designs:
                 raise ValueError(f"sweeps.{k}.design: {sw.design!r} is not a design of this spec")

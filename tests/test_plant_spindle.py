@@ -75,9 +75,9 @@ def test_reversing_the_spin_flips_the_coupling():
 
 
 def test_unbalance_input_scales_with_speed_squared():
-    B1 = np.asarray(spindle.build({"speed_rpm": 1000.0}).system.B)[:, 4:]
-    B2 = np.asarray(spindle.build({"speed_rpm": 2000.0}).system.B)[:, 4:]
-    B0 = np.asarray(spindle.build({"speed_rpm": 0.0}).system.B)[:, 4:]
+    B1 = np.asarray(spindle.with_unbalance({"speed_rpm": 1000.0}).B)[:, 4:]
+    B2 = np.asarray(spindle.with_unbalance({"speed_rpm": 2000.0}).B)[:, 4:]
+    B0 = np.asarray(spindle.with_unbalance({"speed_rpm": 0.0}).B)[:, 4:]
     np.testing.assert_allclose(B2, 4.0 * B1, rtol=1e-14)
     assert np.all(B0 == 0)
     # Static eccentricity eps moves both bearings alike, couple unbalance tau in opposite directions.
@@ -88,7 +88,8 @@ def test_unbalance_input_scales_with_speed_squared():
 
 def test_model_signals_and_parameter_errors():
     model = spindle.build({})
-    assert model.system.ninputs == 8 and model.system.noutputs == 4 and model.system.nstates == 12
+    assert model.system.ninputs == 4 and model.system.noutputs == 4 and model.system.nstates == 12
+    np.testing.assert_array_equal(np.asarray(spindle.with_unbalance({}).B)[:, :4], np.asarray(model.system.B))
     assert model.input_names[:4] == ("e_r1", "e_l1", "e_r3", "e_l3")
     assert model.parameters["speed_rpm"] == 1200.0
     with pytest.raises(SpecError, match="unknown parameter"):

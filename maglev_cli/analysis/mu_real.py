@@ -140,20 +140,24 @@ def _inverse_iteration(A, lam0, x0, y0, iters=4, rtol=1e-12):
             B = np.linalg.inv(Aa - sig[:, None, None] * eye)
         except np.linalg.LinAlgError:
             break
-        xa = (B @ xa[:, :, None])[:, :, 0]
-        ya = (np.conj(np.swapaxes(B, 1, 2)) @ ya[:, :, None])[:, :, 0]
-        xa /= np.linalg.norm(xa, axis=1, keepdims=True)
-        yx = np.sum(np.conj(ya) * xa, axis=1)
-        ya = ya / np.conj(np.where(yx != 0, yx, 1.0))[:, None]
-        Ax = (Aa @ xa[:, :, None])[:, :, 0]
-        la = np.sum(np.conj(ya) * Ax, axis=1)
-        rx = np.linalg.norm(Ax - la[:, None] * xa, axis=1)
-        ry = np.linalg.norm((AHa @ ya[:, :, None])[:, :, 0] - np.conj(la)[:, None] * ya, axis=1)
-        ry /= np.linalg.norm(ya, axis=1)
-        good = np.isfinite(la) & (yx != 0) & (rx <= rtol * scale[act]) & (ry <= rtol * scale[act])
-        x[act], y[act], lam[act] = xa, ya, la
+        # A shift on an eigenvalue makes B overflow: such rows give non-finite vectors, keep their previous
+        # values (not converged) and leave the iteration; the others go on.
+        with np.errstate(all="ignore"):
+            xa = (B @ xa[:, :, None])[:, :, 0]
+            ya = (np.conj(np.swapaxes(B, 1, 2)) @ ya[:, :, None])[:, :, 0]
+            xa /= np.linalg.norm(xa, axis=1, keepdims=True)
+            yx = np.sum(np.conj(ya) * xa, axis=1)
+            ya = ya / np.conj(np.where(yx != 0, yx, 1.0))[:, None]
+            Ax = (Aa @ xa[:, :, None])[:, :, 0]
+            la = np.sum(np.conj(ya) * Ax, axis=1)
+            rx = np.linalg.norm(Ax - la[:, None] * xa, axis=1)
+            ry = np.linalg.norm((AHa @ ya[:, :, None])[:, :, 0] - np.conj(la)[:, None] * ya, axis=1)
+            ry /= np.linalg.norm(ya, axis=1)
+        finite = np.isfinite(la) & np.all(np.isfinite(xa), axis=1) & np.all(np.isfinite(ya), axis=1)
+        good = finite & (yx != 0) & (rx <= rtol * scale[act]) & (ry <= rtol * scale[act])
+        x[act[finite]], y[act[finite]], lam[act[finite]] = xa[finite], ya[finite], la[finite]
         ok[act[good]] = True
-        keep = ~good
+        keep = finite & ~good
         act, Aa, xa, ya, Ax = act[keep], Aa[keep], xa[keep], ya[keep], Ax[keep]
         if act.size == 0:
             break

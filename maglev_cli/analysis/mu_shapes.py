@@ -28,9 +28,17 @@ objective supplies ``Z`` and ``C``.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .mu_common import Layout
+
+
+@lru_cache(maxsize=64)
+def _tril(r: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.tril_indices(r, -1)``, cached: the descents ask for it at every objective evaluation."""
+    return np.tril_indices(r, -1)
 
 
 def n_shape(lay: Layout) -> int:
@@ -56,7 +64,7 @@ def shape_factors(lay: Layout, s: np.ndarray) -> list[np.ndarray]:
         K = np.zeros((s.shape[0], r, r), dtype=complex)
         K[:, 0, 0] = 1.0
         K[:, np.arange(1, r), np.arange(1, r)] = np.exp(ld)
-        lo = np.tril_indices(r, -1)
+        lo = _tril(r)
         K[:, lo[0], lo[1]] = re + 1j * im
         out.append(K)
         o += r * r - 1
@@ -72,7 +80,7 @@ def gshape_parts(lay: Layout, h: np.ndarray) -> list[np.ndarray]:
         dg, re, im = _split(h[:, o: o + r * r - 1], r)
         H = np.zeros((h.shape[0], r, r), dtype=complex)
         H[:, np.arange(1, r), np.arange(1, r)] = dg
-        lo = np.tril_indices(r, -1)
+        lo = _tril(r)
         H[:, lo[0], lo[1]] = re + 1j * im
         H[:, lo[1], lo[0]] = re - 1j * im
         out.append(H)
@@ -90,7 +98,7 @@ def shape_gradient(lay: Layout, Ks: list[np.ndarray], Zs: list[np.ndarray]) -> n
     for (_, _, _, r, _), K, Z in zip(lay.rep, Ks, Zs):
         W = np.linalg.solve(K, Z)
         d = np.arange(1, r)
-        lo = np.tril_indices(r, -1)
+        lo = _tril(r)
         Wt = W[:, lo[1], lo[0]]
         parts += [K[:, d, d].real * W[:, d, d].real, Wt.real, -Wt.imag]
     return np.concatenate(parts, axis=1) if parts else np.zeros((Zs[0].shape[0] if Zs else 0, 0))
@@ -105,7 +113,7 @@ def gshape_gradient(lay: Layout, Cs: list[np.ndarray]) -> np.ndarray:
     parts = []
     for (_, _, _, r, real), C in zip([b for b in lay.rep if b[4]], Cs):
         d = np.arange(1, r)
-        lo = np.tril_indices(r, -1)
+        lo = _tril(r)
         c_lk, c_kl = C[:, lo[1], lo[0]], C[:, lo[0], lo[1]]
         parts += [-2.0 * C[:, d, d].imag, -2.0 * (c_lk + c_kl).imag, -2.0 * (c_lk - c_kl).real]
     return np.concatenate(parts, axis=1) if parts else None

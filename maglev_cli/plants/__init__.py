@@ -41,9 +41,9 @@ class PlantModel:
 
 
 def _registry() -> dict[str, ModuleType]:
-    from . import ball, beam, stage
+    from . import ball, beam, spindle, stage
 
-    return {"flexible_beam": beam, "maglev_stage": stage, "levitated_ball": ball}
+    return {"flexible_beam": beam, "maglev_stage": stage, "levitated_ball": ball, "spindle_amb": spindle}
 
 
 def build_plant_model(
@@ -58,7 +58,12 @@ def build_plant_model(
     if name not in registry:
         raise SpecError("plant.model", f"unknown plant model {name!r}; known: {', '.join(sorted(registry))}")
     module = registry[name]
-    model = module.build(parameters)
+    from ..errors import ModelError
+
+    try:
+        model = module.build(parameters)
+    except ModelError as exc:  # e.g. a speed at which the spindle is not stabilizable: the spec's values are at fault
+        raise SpecError("plant.parameters", str(exc)) from None
     if not hasattr(module, "matrices"):
         if uncertain:
             raise SpecError("plant.uncertain_parameters", f"plant model {name!r} does not support uncertain parameters")

@@ -212,10 +212,10 @@ def _unstabilizable_modes(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> li
 def build(parameters: Mapping[str, float]) -> PlantModel:
     """Spindle model at ``parameters`` (Table 1 names, ``R``, optional ``L``, ``speed_rpm``).
 
-    The system has inputs ``[e_r1 e_l1 e_r3 e_l3 | v_1..v_4]``: the four control
-    voltages first, then the unbalance channels of eq. (3) with input matrix
-    ``omega^2 E``. Its outputs are the four gaps. :func:`control_plant` takes the
-    4x4 voltage-to-gap part, G_0 of the paper.
+    The system is G_0 of the paper: the four control voltages ``e_r1 e_l1 e_r3
+    e_l3`` to the four gaps (the plant the pipeline designs for, simulates and
+    draws S and T of). The unbalance channels of eq. (3), input matrix
+    ``omega^2 E``, are in :func:`with_unbalance`.
 
     Raises
     ------
@@ -239,11 +239,10 @@ def build(parameters: Mapping[str, float]) -> PlantModel:
                 f"spindle at {mats.omega * 60 / (2 * np.pi):.6g} rpm is not {label}: unstable modes "
                 f"{', '.join(f'{z:.4g}' for z in bad)}; check the speed and the magnet parameters"
             )
-    B_all = np.hstack([mats.B, mats.omega**2 * mats.E])
     p = _parameters(parameters)
     return PlantModel(
-        system=state_space(mats.A, B_all, mats.C, np.zeros((4, 8))),
-        input_names=INPUT_NAMES,
+        system=state_space(mats.A, mats.B, mats.C, np.zeros((4, N_CONTROL))),
+        input_names=INPUT_NAMES[:N_CONTROL],
         output_names=OUTPUT_NAMES,
         parameters={**p, "L": mats.derived["L"]},
         description=(
@@ -257,3 +256,15 @@ def control_plant(model: PlantModel):
     """The voltage-to-gap part G_0 (first four inputs) of a spindle :class:`PlantModel`."""
     sys = model.system
     return state_space(sys.A, np.asarray(sys.B)[:, :N_CONTROL], sys.C, np.asarray(sys.D)[:, :N_CONTROL])
+
+
+def with_unbalance(parameters: Mapping[str, float] | None = None):
+    """The spindle with inputs ``[e_r1 e_l1 e_r3 e_l3 | v_1..v_4]``: voltages, then the unbalance of eq. (3).
+
+    The unbalance enters as ``omega^2 E v`` (centrifugal, assumption 7); the
+    outputs are the four gaps. Used to simulate the response to a physical
+    unbalance (the paper's Fig. 7: eps = 0.01 mm, tau = 0.01 rad).
+    """
+    mats = spindle_matrices(parameters)
+    B_all = np.hstack([mats.B, mats.omega**2 * mats.E])
+    return state_space(mats.A, B_all, mats.C, np.zeros((4, 2 * N_CONTROL)))

@@ -17,6 +17,7 @@ import numpy as np
 
 from maglev_cli.errors import MaglevError, ModelError
 from maglev_cli.report import figures as fig
+from maglev_cli.report.disturbance import disturbance_section, has_studies
 from maglev_cli.report.freqresp import (closed_loop_a_matrix, default_grid, loop_functions,
                                         max_singular_value, state_space_frequency_response)
 from maglev_cli.report.html_render import (CSS, anchor, esc, figure, fmt, meta_list, note,
@@ -322,6 +323,8 @@ def _nav(result) -> str:
     items.append('<li><a href="#loop-functions">loop functions</a></li>')
     if result.sweeps:
         items.append('<li><a href="#sweeps">parameter sweeps</a></li>')
+    if has_studies(result):
+        items.append('<li><a href="#disturbance-study">disturbance study</a></li>')
     return "<nav><ul>" + "".join(items) + "</ul></nav>"
 
 
@@ -337,6 +340,7 @@ def render_report(h5_path, dpi: int = 100) -> str:
         log.warning("report: loop functions skipped: %s", exc)
         sections.append(note(f"Loop functions skipped: {exc}"))
     sections.append(_sweeps_section(result))
+    sections.append(disturbance_section(result, dpi))
     body = "\n".join(s for s in sections if s)
     return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
             f"<title>maglev report: {title}</title>\n<style>{CSS}</style>\n</head>\n"

@@ -90,6 +90,10 @@ class DesignData:
     verification: dict  # level -> VerificationData
     simulations: list
     problems: list
+    studies: dict = field(default_factory=dict)  # name -> {dataset or attribute name: value}
+
+
+STUDY_GROUPS = ("disturbance",)  # designs/<design>/<study>: arrays as datasets, scalars as attributes
 
 
 @dataclass(frozen=True)
@@ -259,8 +263,14 @@ def _read_design(group, name, kind) -> DesignData:
             simulations.append(_read_simulation(sub, case))
         except ModelError as exc:
             problems.append(f"simulation/{case}: {exc}")
+    studies = {}
+    for study in STUDY_GROUPS:
+        sub = _group(group, study)
+        if sub is not None:
+            values = {k: np.asarray(sub[k][()]) for k in sub if isinstance(sub[k], h5py.Dataset)}
+            studies[study] = {**values, **_attrs(sub)}
     return DesignData(name, kind, _attrs(group), controllers, hsv, iterations,
-                      verification, simulations, problems)
+                      verification, simulations, problems, studies)
 
 
 def _read_sweep(group, name) -> SweepData:

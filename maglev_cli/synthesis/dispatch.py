@@ -10,7 +10,8 @@ from ..analysis.robustness import verify_controller
 from ..errors import SynthesisError
 from ..interconnect import GeneralizedPlant
 from ..results import DesignResult
-from ..spec import DKIterationDesign, HinfRiccatiDesign, LoopShaping2DofDesign, LoopShapingDesign
+from ..spec import (DKIterationDesign, HinfLMIDesign, HinfRiccatiDesign, LoopShaping2DofDesign, LoopShapingDesign,
+                    RobustLMIDesign)
 from .dk import dk_iteration
 from .hinf import hinf_synthesis
 
@@ -23,14 +24,21 @@ def synthesize(
     progress: Callable[[str], None],
     plant=None,
     systems: Mapping[str, object] | None = None,
+    time_varying: bool = True,
 ) -> DesignResult:
     """Synthesize design ``name`` and verify the full-order controller on the unscaled plant.
 
-    Mu-based methods use the generalized plant ``gp``; loop-shaping methods
-    use the plant and the weights in ``systems`` (by name).
+    Mu-based and LMI methods use the generalized plant ``gp``; loop-shaping
+    methods use the plant and the weights in ``systems`` (by name).
+    ``time_varying`` tells the robust LMI synthesis which guarantee the
+    spec's disturbance filter asks for.
     """
     if isinstance(design, (LoopShapingDesign, LoopShaping2DofDesign)):
         return _loop_shaping(name, design, plant, systems or {}, progress)
+    if isinstance(design, (HinfLMIDesign, RobustLMIDesign)):
+        from .lmi_design import lmi_design
+
+        return lmi_design(name, design, gp, time_varying, progress)
 
     def verify(K):
         return verify_controller(gp, K, "full", **grid)

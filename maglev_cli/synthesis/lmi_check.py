@@ -178,7 +178,10 @@ def robust_performance_check(
 
         omega = frequency_grid(M, points_per_decade=points_per_decade)
         res = mu_bounds(M_rp(omega), rp, omega=omega)
-        omega, _ = refine_peaks(lambda w: mu_bounds(M_rp(w), rp).upper, omega, res.upper, rounds=6)
+        # Peaks located with the complex bound (the mixed descent with full D, G on a repeated block is 10x the
+        # cost, and its peaks sit where the complex bound peaks); the mixed bounds are then computed on the
+        # refined grid.
+        omega, _ = refine_peaks(lambda w: mu_bounds(M_rp(w), rp, mixed=False).upper, omega, res.upper, rounds=6)
         res = mu_bounds(M_rp(omega), rp, omega=omega)
         mu_u, mu_l = res.upper, res.lower
         mu_up, mu_lp, mu_w = res.peak_upper, res.peak_lower, res.peak_omega
