@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -13,7 +14,7 @@ from .errors import SpecError
 from .pipeline import _grid_settings, analyze_reference, build_generalized_plant, build_plant
 from .results import RunResult
 from .stages import verify_discrete
-from .spec import LOOP_SHAPING_METHODS, load_spec, parse_spec
+from .spec import LMI_METHODS, LOOP_SHAPING_METHODS, load_spec, parse_spec
 from .summary import verification_row
 
 
@@ -90,6 +91,8 @@ def _analyze_result(path: Path, controller: str | None, progress) -> tuple[list[
         if K.dt not in (None, 0) and K.dt is not True:
             # Sampled-data check: plant and weights by zero-order hold, mu on the unit circle.
             v = verify_discrete(gp, K, _grid_settings(spec.analysis))
+        elif _lmi_design(key, spec):
+            v = _lmi_verification(path, key, spec, gp, K)
         else:
             level = "full" if key.startswith("references/") else key.split("/", 1)[1]
             v = verify_controller(gp, K, level, **_grid_settings(spec.analysis))
@@ -100,8 +103,32 @@ def _analyze_result(path: Path, controller: str | None, progress) -> tuple[list[
 
 
 def _design_with_overrides(key: str, spec) -> str | None:
-    """The design whose own ``systems`` define the plant of controller ``key`` (None: the shared plant)."""
+    """The design whose own ``systems`` (or ``r``) define the plant of controller ``key`` (None: the shared plant)."""
     if key.startswith("references/"):
         return None
     design = key.split("/")[0]
-    return design if design in spec.designs and spec.designs[design].systems else None
+    if design not in spec.designs:
+        return None
+    d = spec.designs[design]
+    return design if d.systems or getattr(d, "r", None) is not None else None
+
+
+def _lmi_design(key: str, spec) -> bool:
+    design = key.split("/")[0]
+    return not key.startswith("references/") and design in spec.designs and spec.designs[design].method in LMI_METHODS
+
+
+def _lmi_verification(path: Path, key: str, spec, gp, K):
+    """An LMI design is re-checked as the pipeline checks it: delta grid and RP mixed mu at its stored gamma."""
+    from .synthesis.lmi_check import robust_performance_check
+    from .synthesis.lmi_design import uncertainty_structure, verification_from_check
+    from .systems import lower_lft
+
+    design = key.split("/")[0]
+    with artifacts.open_result(path) as f:
+        gamma = float(f[f"designs/{design}"].attrs["gamma"])
+    structure = uncertainty_structure(design, gp)
+    check = robust_performance_check(lower_lft(gp.system, K, gp.n_y, gp.n_u), structure, gamma,
+                                     n_grid=spec.designs[design].check_grid)
+    v = verification_from_check(gp, structure, K, check)
+    return v if key.endswith("/full") else replace(v, level=key.split("/", 1)[1])

@@ -84,29 +84,32 @@ def build_systems(
     return out
 
 
-def design_system_overrides(spec: Spec, design_key: str | None) -> dict:
-    """A design's ``systems`` overrides, with its ``r`` applied to every disturbance filter."""
+def design_system_overrides(spec: Spec, design_key: str | None, filter_update: Mapping[str, float] | None = None) -> dict:
+    """A design's ``systems`` overrides, with its ``r`` (and ``filter_update``) applied to every disturbance filter."""
     if not design_key:
         return {}
     design = spec.designs[design_key]
     overrides = dict(design.systems)
-    r = getattr(design, "r", None)
-    if r is not None:
+    update = dict(filter_update or {})
+    if getattr(design, "r", None) is not None:
+        update["r"] = design.r
+    if update:
         for name, form in {**spec.systems, **design.systems}.items():
             if form.disturbance_filter is not None:
                 overrides[name] = form.model_copy(
-                    update={"disturbance_filter": form.disturbance_filter.model_copy(update={"r": r})}
+                    update={"disturbance_filter": form.disturbance_filter.model_copy(update=update)}
                 )
     return overrides
 
 
-def disturbance_filters(spec: Spec, design_key: str | None = None) -> dict:
+def disturbance_filters(spec: Spec, design_key: str | None = None, filter_update=None) -> dict:
     """The uncertain disturbance filters of the spec by name (:class:`~maglev_cli.plants.unbalance.UncertainFilter`)."""
-    entries = {**spec.systems, **design_system_overrides(spec, design_key)}
+    entries = {**spec.systems, **design_system_overrides(spec, design_key, filter_update)}
     return {name: f.disturbance_filter.build() for name, f in entries.items() if f.disturbance_filter is not None}
 
 
-def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | None = None) -> GeneralizedPlant:
+def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | None = None,
+                            filter_update: Mapping[str, float] | None = None) -> GeneralizedPlant:
     """Assemble P for the spec (with a design's ``systems`` overrides, if any).
 
     Uncertainty channels that belong to a model are wired in automatically,
@@ -119,7 +122,7 @@ def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | Non
       repeated real scalar block ``delta_F`` (the interconnection uses only its
       ``w -> v`` path).
     """
-    overrides = design_system_overrides(spec, design_key)
+    overrides = design_system_overrides(spec, design_key, filter_update)
     systems = build_systems(spec, overrides, override_key=f"designs.{design_key}.systems")
     for i, b in enumerate(spec.uncertainty):
         if b.kind == "real_scalar":
@@ -130,7 +133,7 @@ def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | Non
                 "automatically",
             )
     ic, unc = spec.interconnection, list(spec.uncertainty)
-    filters = disturbance_filters(spec, design_key)
+    filters = disturbance_filters(spec, design_key, filter_update)
     for name in reversed([c.system for c in ic.blocks if c.system in filters]):
         f = filters[name]
         ic, unc = _with_lft_channels(ic, unc, name, [(f"delta_{name}", f.n_p)], f.n_channels, f.n_channels,
@@ -216,8 +219,14 @@ def run_design(
     with timed(f"{name}: synthesis ({design.method})", times, progress):
         filters = disturbance_filters(spec, name)
         time_varying = any(f.time_varying for f in filters.values()) if filters else True
+        if getattr(design, "time_varying", None) is not None:
+            time_varying = design.time_varying
         result = synthesize(name, design, gp, grid, progress, plant=plant, systems=systems, time_varying=time_varying)
     K = result.controller
+    if getattr(design, "check_zeta", None) is not None and filters:
+        with timed(f"{name}: check at zeta = {design.check_zeta:g}", times, progress):
+            result = replace(result, attrs={**result.attrs, **_zeta_check(spec, name, plant, result, design.check_zeta,
+                                                                          progress)})
     verification = dict(result.verification)
     messages = list(result.messages)
     changes: dict = {}
@@ -272,6 +281,23 @@ def run_design(
         stage_times={k.split(": ", 1)[-1].split(" ")[0]: v for k, v in times.items()},
         **changes,
     )
+
+
+def _zeta_check(spec: Spec, name: str, plant: PlantModel, result: DesignResult, zeta: float, progress: Progress) -> dict:
+    """The LMI design's robust-performance re-check with the filters' damping set to ``zeta``."""
+    from .synthesis.lmi_check import robust_performance_check
+    from .synthesis.lmi_design import uncertainty_structure
+    from .systems import lower_lft
+
+    gp = build_generalized_plant(spec, plant, name, {"zeta": zeta})
+    M = lower_lft(gp.system, result.controller, gp.n_y, gp.n_u)
+    c = robust_performance_check(M, uncertainty_structure(name, gp), result.gamma,
+                                 n_grid=getattr(spec.designs[name], "check_grid", 21))
+    progress(f"  with zeta = {zeta:g}: constant-delta grid worst {c.worst_norm:.5g} (gamma {result.gamma:.5g}), "
+             f"RP mu at gamma {c.mu_upper_peak:.4f} (lower {c.mu_lower_peak:.4f}), all stable: {c.all_stable}")
+    return {"check_zeta": zeta, "check_zeta_worst_grid_norm": float(c.worst_norm),
+            "check_zeta_rp_mu_upper": float(c.mu_upper_peak), "check_zeta_rp_mu_lower": float(c.mu_lower_peak),
+            "check_zeta_all_stable": bool(c.all_stable), "check_zeta_passed": bool(c.passed)}
 
 
 def _disturbance_study(spec: Spec, plant: PlantModel, K, design, filters) -> dict:

@@ -460,6 +460,10 @@ class _LMIDesign(_DesignBase):
     """
 
     r: float | None = Field(None, ge=0.0, lt=1.0)
+    # Re-check the designed controller with every disturbance filter's damping set to check_zeta (grid over
+    # constant delta and robust-performance mixed mu at the design's gamma), e.g. the paper's 1e-5 when the
+    # LMIs were solved at a larger zeta.
+    check_zeta: float | None = Field(None, gt=0.0, lt=1.0)
     gamma_margin: float = Field(0.01, gt=0.0, le=1.0)
     absorb_weight: bool = True
     solver_options: dict[str, dict[str, Any]] = Field(default_factory=dict)
@@ -480,6 +484,8 @@ class RobustLMIDesign(_LMIDesign):
     """
 
     method: Literal["robust_lmi"]
+    # The guarantee asked for; None takes the disturbance filter's time_varying. Dynamic multipliers need False.
+    time_varying: bool | None = None
     multipliers: Literal["static", "dynamic"] = "static"
     multiplier_poles: list[float] | None = None
 

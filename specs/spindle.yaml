@@ -10,6 +10,17 @@ description: >
   Nominal H-infinity design (LMI, compared with Riccati) and robust designs by Theorem 2 for
   r = 0.005, 0.01, 0.03.
 
+  zeta. The paper designs with zeta = 1e-5. The nominal design uses it. The robust LMIs (Theorem 2) at
+  zeta = 1e-5 (and at 3e-4) are not solved to accuracy by Clarabel or SCS in double precision on this
+  machine: the certificate needs a skew multiplier G of size omega0 / r that cancels the filter's
+  rotation down to its damping zeta omega0, a relative precision the interior-point iterations lose
+  (measured: Clarabel "solver error" or a stalled gamma below the nominal optimum, SCS inaccurate; the
+  multiprecision SDPA-GMP did not finish one solve in 15 minutes). Those results are rejected, as
+  maglev rejects every inaccurate solve. The robust designs therefore solve the LMIs at zeta = 1e-3,
+  still far below the band: zeta omega0 = 0.13 rad/s against r omega0 = 0.63-3.8 rad/s. Each design is
+  then re-checked with the paper's zeta = 1e-5 (check_zeta: constant-delta grid and robust-performance
+  mixed mu at the design's gamma), and the drift simulation of Fig. 7 uses the undamped exosystem (24).
+
 plant:
   model: spindle_amb
   parameters:
@@ -48,7 +59,7 @@ systems:
     disturbance_filter:
       speed_rpm: 1200
       r: 0.01         # replaced per design by the design's r
-      zeta: 1.0e-2    # see the note on zeta below
+      zeta: 1.0e-3    # the paper: 1e-5; see "zeta" in the description
       kappa: 0.01     # the paper: "merely a tuning variable"
       channels: 4
       time_varying: true   # the paper: "we regard the uncertainty as time-varying"
@@ -80,16 +91,22 @@ uncertainty:
 designs:
   nominal:
     method: hinf_lmi
-    description: nominal H-infinity design (the paper's hinfsyn design), checked against r = 0.01
+    description: the paper's nominal design (hinfsyn) at zeta = 1e-5, checked against r = 0.01
+    systems:
+      unbalance:
+        disturbance_filter: {speed_rpm: 1200, r: 0.01, zeta: 1.0e-5, kappa: 0.01, channels: 4, time_varying: true}
   r0005:
     method: robust_lmi
     r: 0.005
+    check_zeta: 1.0e-5
   r001:
     method: robust_lmi
     r: 0.01
+    check_zeta: 1.0e-5
   r003:
     method: robust_lmi
     r: 0.03
+    check_zeta: 1.0e-5
 
 # Figs. 5-9 for every design: sensitivity and its zoom around omega0, the gap response to an unbalance
 # whose frequency drifts (eps = 0.01 mm, tau = 0.01 rad as in the paper; the paper gives no drift law, we

@@ -133,11 +133,19 @@ designs:
 """
 
 
-def test_lmi_designs_end_to_end_small_problem():
-    """hinf_lmi within 2 % of Riccati; robust gamma >= nominal optimum (delta = 0 is in the set); checks pass."""
-    spec = parse_spec(SMALL)
-    run = run_spec(spec, SMALL)
-    nominal, robust = run.designs
+def test_lmi_designs_end_to_end_small_problem(tmp_path):
+    """hinf_lmi within 2 % of Riccati; robust gamma >= nominal optimum (delta = 0 is in the set); checks pass;
+    the stored file is re-analysed by ``maglev analyze`` to the same robust-performance mu."""
+    from maglev_cli.analyze import analyze_source
+    from maglev_cli.pipeline import run_design_file
+
+    spec_path = tmp_path / "small.yaml"
+    spec_path.write_text(SMALL)
+    out = run_design_file(spec_path, tmp_path / "results")
+    nominal, robust = out.run.designs
+    assert out.report_path.is_file()
+    rows, _ = analyze_source(out.h5_path, "robust/full", lambda _: None)
+    assert rows[0]["mu_peak"] == pytest.approx(robust.verification["full"].mu_peak, rel=1e-3)
     assert nominal.attrs["gamma_riccati"] == pytest.approx(nominal.attrs["gamma_optimal"], rel=0.02)
     assert robust.attrs["r"] == pytest.approx(0.1) and nominal.attrs["r"] == pytest.approx(0.05)
     assert robust.gamma >= nominal.attrs["gamma_optimal"] * (1 - 1e-3)
@@ -198,3 +206,24 @@ def test_speed_robustness_small_gain_implies_stability(riccati_spindle_controlle
         assert out["stable_all_speeds"]
     # The LFT is exact: the rpm-0 closed loop from the plant rebuilt equals A_cl + (0 - w_1200) Bg Cg.
     assert out["speed_radius_rpm"] == pytest.approx(8800.0)
+
+
+@pytest.mark.slow
+def test_spindle_study_nominal_and_r003():
+    """The paper's study at r = 0.03 (issue targets): LMI vs Riccati within 2 %, gamma rises above the nominal,
+    the robust design attenuates more than the nominal one over most of its band, each LMI solve < 2 min."""
+
+    def trim(d):
+        d["designs"] = {k: v for k, v in d["designs"].items() if k in ("nominal", "r003")}
+        d["disturbance_study"]["n_speeds"] = 6
+
+    spec = _spec(trim)
+    run = run_spec(spec, "")
+    nominal, robust = run.designs
+    assert abs(nominal.attrs["lmi_vs_riccati"]) <= 0.02
+    assert robust.gamma > nominal.attrs["gamma_optimal"]
+    assert robust.attrs["check_passed"] and robust.attrs["check_zeta"] == 1e-5
+    assert robust.studies["disturbance"]["band_fraction_below_nominal"] > 0.5
+    for d in run.designs:
+        assert d.attrs["lmi_solve_time_s"] < 120.0
+        assert d.studies["disturbance"]["stable_all_speeds"]
