@@ -90,13 +90,14 @@ def verify_controller(
     omega, _ = refine_peaks(upper_of, grid, upper_of(grid))
     M = M_of(omega)
     full = mu_bounds(M, gp.structure, omega=omega)
-    complex_upper = None
+    complex_upper = mixed_d = g_scales = None
     d_scales = full.d_scales
     if any(b.is_real for b in gp.structure.blocks):
         # The D step fits the scalings with the real blocks treated as complex (as the ball paper does);
         # the complex bound is reported beside the mixed one.
         cplx = mu_bounds(M, gp.structure.complexified(), omega=omega)
         complex_upper, d_scales = cplx.upper, cplx.d_scales
+        mixed_d, g_scales = full.d_scales, full.g_scales  # for the D-G-K step (synthesis/dgk.py)
     rs_upper = rs_lower = np_sigma = None
     if gp.performance_blocks and gp.robust_stability_blocks:
         rs_struct, r, c = _sub_structure(gp.structure, gp.robust_stability_blocks)
@@ -118,4 +119,6 @@ def verify_controller(
         dt=float(cl.dt) if cl.dt not in (None, 0) and cl.dt is not True else None,
         d_scales=d_scales,
         complex_upper=complex_upper,
+        mixed_d_scales=mixed_d,
+        g_scales=g_scales,
     )

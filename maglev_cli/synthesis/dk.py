@@ -11,6 +11,11 @@ Iteration k (Balas et al., mu-Analysis and Synthesis Toolbox; the beam paper, se
    stable minimum-phase rational functions (:mod:`maglev_cli.dscale`),
    weighted by the upper bound so the fit is best where mu is large.
 
+With ``scalings: dg`` (D-G-K, for structures with real blocks) steps 1 and 3 use the mixed bound's D
+and G scalings instead (:mod:`maglev_cli.synthesis.dgk`: G fitted too, K step by bisection on the
+level beta); a D-G-K step that fails falls back to the D-only step of that iteration, with the reason
+in the messages.
+
 The loop stops at ``max_iterations``, when mu reaches ``target_mu``, or when
 an iteration does not improve the best mu peak by 0.1 %; the best
 iteration's controller is the design's controller. A K step or D fit that
@@ -20,6 +25,7 @@ recorded.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Callable
 
@@ -93,6 +99,7 @@ def dk_iteration(
     constant = [0] * (n_blocks - 1)
     for k in range(1, design.max_iterations + 1):
         t0 = time.perf_counter()
+        label = "D-K"
         d_order: tuple[int, ...] = tuple(0 for _ in range(n_blocks))
         if k == 1:
             P_1 = gp.system
@@ -106,6 +113,12 @@ def dk_iteration(
             h = k_step(P_1, design.first_gamma)  # a failure here is the design's failure
         else:
             v_prev = iterations[-1].verification
+            h, label = None, "D-K"
+            if design.scalings == "dg":
+                h, d_order = _dgk_k_step(gp, design, iterations[-1].controller, v_prev, orders_arg, k,
+                                         messages, progress)
+                label = "D-G-K" if h is not None else label
+        if h is None:  # scalings "d", or the D-G-K step failed: the D-only step
             try:
                 P_k, d_order = d_step(v_prev, orders_arg)
                 # The assumptions were checked on P at k = 1. Stable, minimum-phase D scalings on the w and z
@@ -134,7 +147,7 @@ def dk_iteration(
         it = IterationResult(k, h.gamma, h.controller, v, d_order, time.perf_counter() - t0)
         iterations.append(it)
         progress(
-            f"  D-K {k}: gamma {h.gamma:.4f}  mu {v.mu_peak:.4f} (lower {v.mu_lower_peak:.4f}) "
+            f"  {label} {k}: gamma {h.gamma:.4f}  mu {v.mu_peak:.4f} (lower {v.mu_lower_peak:.4f}) "
             f"at {v.mu_peak_omega:.4g} rad/s  D orders {list(d_order)}  K order {h.controller.nstates}  "
             f"{it.time_s:.2f} s"
         )
@@ -215,6 +228,26 @@ def _constant_scaled_by(gp: GeneralizedPlant, d) -> ct.StateSpace:
 
     fits = [static_gain(float(dj)) for dj in d] + [static_gain(1.0)]
     return scaled_plant(gp.system, scaling_systems(systems_as_fits(fits), gp.structure), gp.n_y, gp.n_u)
+
+
+def _dgk_k_step(gp, design, K_prev, v_prev, orders, k, messages, progress):
+    """The D-G-K K step (synthesis/dgk.py); (None, ()) with the reason in messages when it fails."""
+    from .dgk import dgk_k_step, dgk_step
+
+    try:
+        step = dgk_step(gp, K_prev, v_prev, orders)
+        h, beta, beta_min, step, notes = dgk_k_step(step, margin=design.gamma_margin,
+                                                     max_steps=design.max_bisection_steps)
+    except MaglevError as exc:
+        messages.append(f"iteration {k}: D-G-K step failed ({exc}); used the D-only step")
+        progress(f"  {messages[-1]}")
+        return None, ()
+    # gamma 1 at beta certifies mixed mu <= beta for the new controller (see synthesis/dgk.py): the
+    # iteration's "gamma" is that level beta, the counterpart of the scaled gamma of a D-K step
+    h = dataclasses.replace(h, gamma=beta)
+    extra = f" ({'; '.join(notes)})" if notes else ""
+    messages.append(f"iteration {k}: {step.summary()}; K step at beta {beta:.4f} (smallest {beta_min:.4f}){extra}")
+    return h, step.d_order
 
 
 def _next_gamma_cost(gp: GeneralizedPlant, design: DKIterationDesign):
