@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .report.dgk import comparison_rows
 from .results import RunResult, VerificationResult
 
 
@@ -45,6 +46,7 @@ def run_summary_rows(run: RunResult) -> list[dict]:
         rows.append(row)
         if r.discrete_verification is not None:
             rows.append(verification_row(f"  {r.name} (discrete)", r.discrete_verification))
+    rows += comparison_rows(run)  # D-K against D-G-K, when the spec has both
     return rows
 
 

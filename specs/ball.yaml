@@ -63,6 +63,19 @@ designs:
     gamma_margin: 0.01
     reduce: {method: hankel_norm, order: 13}   # the paper: 30 -> 13 states by Hankel-norm approximation
     discretize: {dt: 95.0e-6}  # section 6: 95 us
+  dgk:
+    method: dk_iteration
+    description: >
+      D-G-K (issue 4, item 3): the mixed bound's D and G scalings fitted (G as a stable pair [p; q]
+      per real block), K step by bisection on the level beta (synthesis/dgk.py); compared with dk
+      in the summary and the report
+    scalings: dg
+    max_iterations: 6
+    d_order: auto              # D-G-K: lowest order up to 2 with a small fit error (synthesis/dgk.py)
+    initial_d: [2.4e-4, 5.1e-3, 1.1e-2, 4.9e-6]   # the same first K step as dk
+    gamma_margin: 0.01
+    reduce: {method: hankel_norm, order: 13}
+    discretize: {dt: 95.0e-6}
 
 references:
   K_hat:

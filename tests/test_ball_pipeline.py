@@ -76,3 +76,29 @@ def test_dk_design_below_one_and_below_published():
     assert v.mu_peak < 0.9
     assert v.gap_at_peak <= 0.05  # issue 4: mixed-mu gap at the peak at most 5 %
     assert np.max(v.complex_upper) >= v.mu_peak - 1e-9  # mixed upper bound never above the complex one
+
+
+def test_dgk_design_is_the_dk_problem_with_g_scalings():
+    """Issue 4, item 3: the spec runs D-G-K beside D-K on the same problem (same first K step)."""
+    spec = _spec()
+    dk, dgk = spec.designs["dk"], spec.designs["dgk"]
+    assert (dk.scalings, dgk.scalings) == ("d", "dg")
+    assert dgk.method == dk.method == "dk_iteration"
+    assert dgk.initial_d == dk.initial_d
+
+
+@pytest.mark.slow
+def test_dgk_design_beats_dk():
+    """Issue 4, item 3: D-G-K (G of the mixed bound fitted) reaches a lower mixed mu than D-K, whose
+    best on this spec is 0.804 (test_dk_design_below_one_and_below_published); measured 0.546 after
+    five iterations. The bounds' gap stays small and the complex bound is above the mixed one."""
+    spec = _spec(lambda d: d["designs"]["dgk"].update({"max_iterations": 5, "reduce": None, "discretize": None}))
+    spec = spec.model_copy(update={"nonlinear": None})
+    gp = build_generalized_plant(spec, build_plant(spec))
+    d = run_design(spec, "dgk", gp, build_plant(spec))
+    v = d.verification["full"]
+    assert v.closed_loop_stable
+    assert v.mu_peak < 0.75  # below D-K's 0.804 by more than 5 %
+    assert v.gap_at_peak <= 0.05
+    assert np.max(v.complex_upper) >= v.mu_peak - 1e-9
+    assert any("D-G-K data at beta" in m for m in d.messages)

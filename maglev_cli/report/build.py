@@ -17,6 +17,7 @@ import numpy as np
 
 from maglev_cli.errors import MaglevError, ModelError
 from maglev_cli.report import figures as fig
+from maglev_cli.report.dgk import scalings_comparison_section
 from maglev_cli.report.disturbance import disturbance_section, has_studies
 from maglev_cli.report.freqresp import (closed_loop_a_matrix, default_grid, loop_functions,
                                         max_singular_value, state_space_frequency_response)
@@ -332,7 +333,7 @@ def render_report(h5_path, dpi: int = 100) -> str:
     """The report of a result file as one HTML string (see :func:`build_report`)."""
     result = read_result(h5_path)
     title = esc(result.attrs.get("spec_name", result.path.stem))
-    sections = [_header(result), _nav(result), _summary_section(result)]
+    sections = [_header(result), _nav(result), _summary_section(result), scalings_comparison_section(result)]
     sections += [_design_section(d, dpi) for d in result.designs + result.references]
     try:
         sections.append(_loop_section(result, dpi))
