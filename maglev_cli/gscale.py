@@ -36,7 +36,10 @@ The realization (modal, real 2x2 blocks for pairs) is checked independently: its
 recomputed from the matrix, ``|p|^2 + |q|^2 = 1`` and ``Re(q / p) = 0`` from the matrices on the grid;
 the reported errors are those of the realized g; and ``||q||_inf`` (AB13DD) bounds the realized
 |g| at every frequency, also between and beyond the grid points.  No library does this fit: scipy and
-python-control fit no frequency data, and slycot's SB10YD fits magnitudes for D scalings.
+python-control fit no frequency data; slycot's SB10YD (the fitter behind dkpy's D scalings) fits
+complex data but, on a test function with a right-half-plane zero, returned the right poles with
+an error twice the data's magnitude, with and without its stability flag; and a pair with the
+structure (1) needs the construction above anyway.
 """
 
 from __future__ import annotations

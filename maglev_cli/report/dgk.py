@@ -170,11 +170,12 @@ def scalings_comparison_section(result) -> str:
         return ""
     rows = [[KIND[e.scalings], e.name, e.mu_peak, e.mu_lower, 100.0 * e.gap if np.isfinite(e.gap) else None,
              e.complex_peak, e.iterations, e.best_iteration, e.order] for e in (c.dk, c.dgk)]
-    body = table(["iteration", "design", "mixed mu (upper)", "mixed mu (lower)", "gap %", "complex mu",
+    body = table(["kind", "design", "mixed mu (upper)", "mixed mu (lower)", "gap %", "complex mu",
                   "iterations", "best iteration", "K order"], rows)
     return ('<h2 id="dk-vs-dgk">D-K and D-G-K</h2>'
             f"<p><strong>{esc(c.sentence())}</strong></p>" + body +
             "<p>Full-order controllers; mu of the whole structure (robust performance). D-K fits D with the "
             "real blocks treated as complex; D-G-K fits the mixed bound's D and G and designs by bisection "
             "on the level beta (a verified K step certifies mixed mu at most beta). The complex mu treats "
-            "every block as complex.</p>")
+            "every block as complex: a complex mu above 1 beside a mixed mu below 1 means the design relies "
+            "on the real parameters being real.</p>")

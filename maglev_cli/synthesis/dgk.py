@@ -20,7 +20,9 @@ The step, for the loop of the previous controller K:
    mixed bound's own G is a poor K-step target: where a real block cannot destabilize it runs off
    (``|g|`` to 1e8 on the ball), and as ``|g| -> inf`` the sigma form tends to 1 at that frequency
    for *every* controller, leaving the K step no slack there.  At fixed beta the minimum is below
-   1 wherever mu < beta, with bounded G; at the peak it is 1.
+   1 wherever mu < beta, with bounded G; at the peak it is 1.  log D is pulled weakly towards its
+   value at the peak (more where there is slack), so that D does not run off where sigma does not
+   depend on it (D-K clips its data instead; see :func:`scalings_at_beta` for why not here).
 2. Fits: per real block a stable pair ``[p; q]`` with ``q = -j g_fit p`` and
    ``|p|^2 = 1 / (1 + g_fit^2)`` exactly on the axis (:mod:`maglev_cli.gscale`, which also says why
    the suggested ``Q ~ -j g h^2`` with a minimum-phase h cannot be fitted); then D at fixed
@@ -36,10 +38,18 @@ The step, for the loop of the previous controller K:
    ``D_j(j omega) = |D_j| e^(j delta_j)`` and ``p = e^(j m) / sqrt(1 + g^2)``, ``q = -j g p``:
    ``F_l(P', K) = Phi_z (|D| M |D|^-1 / beta - j G)(I + G^2)^(-1/2) Phi_w`` with diagonal unitary Phi,
    i.e. *exactly* the sigma form at ``D = |D_j(j omega)|``, ``G = g_fit``: a scaled H-infinity norm
-   gamma certifies mixed mu <= gamma beta for the new controller (fit errors only make the scalings
-   suboptimal, never the certificate wrong).  The true mixed mu of the new loop is recomputed anyway.
-   Stable P, Q, D, D^-1 sit in the w and z channels only, so the scaled plant is stabilized by
-   the same controllers as P.
+   gamma <= 1 certifies mixed mu <= gamma beta for the new controller (then
+   ``A^H A + j (G A - A^H G) <= gamma^2 I - (1 - gamma^2) G^2 <= gamma^2 I``); fit errors only make
+   the scalings suboptimal, never the certificate wrong.  Stable P, Q, D, D^-1 sit in the w and z
+   channels only, so the scaled plant is stabilized by the same controllers as P.
+4. K step (:func:`dgk_k_step`): Q does not scale with beta, so the problem is not homogeneous in
+   gamma; as Young does, the smallest beta with a gamma-1 controller is found by bisection
+   (:func:`min_beta`) and the controller designed at ``(1 + gamma_margin)`` times it.  The true
+   mixed mu of the new loop is recomputed by the analysis, as in D-K.
+
+On specs/ball.yaml (design dgk): mixed mu 2.48, 1.03, 0.751, 0.605, 0.546 over iterations 1-5
+(D-K on the same spec: 2.48, 0.804, then no progress), about 2.2 s per D-G-K iteration; the
+D-G-K controller's complex mu is 1.04: it relies on the parameters being real.
 
 Why our own code: no Python package has D-G-K (dkpy, python-control: D-K with complex D only).
 """
@@ -57,13 +67,13 @@ import numpy as np
 from ..analysis.mu_common import Layout, scale
 from ..analysis.mu_descent import warm_started_descent
 from ..dscale import fit_dscalings, scaled_plant as d_scaled_plant, scaling_systems
-from ..errors import SynthesisError
+from ..errors import MaglevError, SynthesisError
 from ..gscale import fit_gscaling, fit_gscaling_auto
 from ..interconnect import GeneralizedPlant
 from ..results import VerificationResult
-from .hinf import hinf_synthesis
 from ..systems import frequency_response, lower_lft, sigma_max, state_space
 from ..uncertainty import BlockStructure
+from .hinf import hinf_synthesis
 
 G_START_MAX = 1e2
 """|g| of the mixed bound's (rescaled) G is clipped to this for the start of the fixed-beta search."""
@@ -480,7 +490,7 @@ def _g_fit_or_lower(omega, g, order: int, weight):
     for k in range(order, -1, -2):
         try:
             return fit_gscaling(omega, g, k, weight=weight)
-        except SynthesisError:
+        except MaglevError:
             if k == 0:
                 raise
     raise SynthesisError("G-scaling fit: no order passed its checks")  # not reached: order 0 has no states

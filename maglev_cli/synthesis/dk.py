@@ -238,7 +238,7 @@ def _dgk_k_step(gp, design, K_prev, v_prev, orders, k, messages, progress):
         step = dgk_step(gp, K_prev, v_prev, orders)
         h, beta, beta_min, step, notes = dgk_k_step(step, margin=design.gamma_margin,
                                                      max_steps=design.max_bisection_steps)
-    except MaglevError as exc:
+    except (MaglevError, np.linalg.LinAlgError) as exc:  # a numerical failure of the step, not of the design
         messages.append(f"iteration {k}: D-G-K step failed ({exc}); used the D-only step")
         progress(f"  {messages[-1]}")
         return None, ()
