@@ -101,7 +101,7 @@ def _wt_figure(studies: dict, dpi: int) -> str | None:
 
 
 def _speed_figure(studies: dict, dpi: int) -> str:
-    fig, axes = _new(width=7.2, height=5.6, rows=2)
+    fig, axes = _new(width=7.2, height=6.4, rows=2)
     for i, (name, st) in enumerate(studies.items()):
         axes[0, 0].plot(st["speeds_rpm"], st["max_real_pole"], "o-", color=f"C{i}", markersize=2.5,
                         linewidth=1.0, label=_label(name, st))

@@ -7,12 +7,16 @@ LMIs nor their solution:
 
 - A grid over constant delta. The closed loop ``F_u(M, delta I)`` is built for
   each value, its poles and its H-infinity norm are checked (SLICOT AB13DD),
-  and the norm must not exceed gamma.
+  and the norm must not exceed gamma. With one block the worst grid point is
+  refined by a bounded scalar search between its neighbours.
 - Mixed mu on the robust-performance structure: the real block(s) plus a
   full complex performance block, applied to ``diag(I, I/gamma) M(j omega)``.
   A certified lower bound above 1 would disprove the certificate for constant
   delta. An upper bound below 1 proves robust performance for constant delta
-  on the grid.
+  on the grid. Near a very lightly damped filter resonance (the AMB paper's
+  zeta = 1e-5) both bounds are poor for the repeated real scalar, a known
+  weakness of the D, G bound and of the real power iteration: there the
+  refined delta grid is the informative test, and the gap is reported.
 
 Both test time-invariant delta only. For time-varying delta the certificate
 is the only guarantee (no finite test replaces it).
@@ -117,6 +121,25 @@ def _delta_matrix(structure: BlockStructure, values: np.ndarray) -> np.ndarray:
     return np.real(structure.assemble(parts))
 
 
+def _refine_worst(M, structure, n_p, line, norms, worst):
+    """Bounded scalar maximization of the closed-loop norm over delta next to the grid's worst point."""
+    from scipy.optimize import minimize_scalar
+
+    order = np.argsort(line)
+    pos = int(np.where(order == worst)[0][0])
+    lo = line[order[max(pos - 1, 0)]]
+    hi = line[order[min(pos + 1, len(order) - 1)]]
+    if not hi > lo:
+        return line[worst], norms[worst]
+
+    def neg_norm(d):
+        cl = close_uncertainty(M, n_p, _delta_matrix(structure, np.array([d])))
+        return -hinf_norm(cl)[0] if max_real_pole(cl) < 0 else -np.inf
+
+    res = minimize_scalar(neg_norm, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4 * (hi - lo), "maxiter": 25})
+    return float(res.x), float(-res.fun)
+
+
 def robust_performance_check(
     M: ct.StateSpace,
     structure: BlockStructure,
@@ -165,6 +188,15 @@ def robust_performance_check(
         stable[i] = max_real_pole(cl) < 0
         norms[i] = hinf_norm(cl)[0] if stable[i] else np.inf
     worst = int(np.argmax(norms))
+    if len(structure.blocks) == 1 and np.isfinite(norms[worst]):
+        # One block: the grid's worst point is refined by a bounded scalar search between its neighbours, so
+        # the reported worst case is a local maximum over delta, not a grid value.
+        d_ref, n_ref = _refine_worst(M, structure, n_p, deltas[:, 0], norms, worst)
+        if n_ref > norms[worst]:
+            deltas = np.vstack([deltas, [[d_ref]]])
+            norms = np.append(norms, n_ref)
+            stable = np.append(stable, True)
+            worst = len(norms) - 1
     omega = mu_u = mu_l = None
     mu_up = mu_lp = mu_w = rs_up = float("nan")
     if mu:
