@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from maglev_cli.analysis.mu import mu_bounds
+from maglev_cli.analysis.mu_lmi import lmi_mixed_upper
 from maglev_cli.analysis.mu_real import _inverse_iteration
 from maglev_cli.uncertainty import Block, BlockStructure
 from tests.test_mu import _check_upper_is_exact, _check_worst, _crandn, _real_mu_two_blocks
@@ -69,35 +70,6 @@ def test_real_two_blocks_on_a_smooth_grid_against_closed_form():
     _check_worst(M, st, res)
 
 
-def _lmi_mixed_bound(M, real_mask, iters=22):
-    """Smallest beta with D > 0 diagonal, G real diagonal on the real blocks and
-    M^H D M + j (G M - M^H G) - beta^2 D < 0 (Fan, Tits & Doyle 1991), by bisection;
-    each step is a cvxpy feasibility problem whose solution is re-checked by eigvalsh."""
-    cp = pytest.importorskip("cvxpy")
-    n = M.shape[0]
-
-    def feasible(beta):
-        d, g = cp.Variable(n), cp.Variable(n)
-        D, G = cp.diag(d), cp.diag(cp.multiply(g, real_mask.astype(float)))
-        L = M.conj().T @ D @ M + 1j * (G @ M - M.conj().T @ G) - beta**2 * D
-        prob = cp.Problem(cp.Minimize(0), [d >= 1, d <= 1e4, cp.abs(g) <= 1e4, (L + L.H) / 2 << -1e-9 * np.eye(n)])
-        try:
-            prob.solve(solver=cp.CLARABEL)
-        except cp.error.SolverError:
-            return False
-        if prob.status != "optimal":
-            return False
-        Dv, Gv = np.diag(d.value), np.diag(g.value * real_mask)
-        Lv = M.conj().T @ Dv @ M + 1j * (Gv @ M - M.conj().T @ Gv) - beta**2 * Dv
-        return np.linalg.eigvalsh((Lv + Lv.conj().T) / 2).max() < 0
-
-    lo, hi = 0.0, 1.01 * np.linalg.norm(M, 2)
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
-    return hi
-
-
 def _ball_like(n_freq):
     # The benchmark family (bench/mu_mixed.py): a random stable 5x5 response with the
     # levitated-ball structure (three real, two complex scalar blocks).
@@ -123,7 +95,7 @@ def test_ball_like_peak_upper_bound_is_the_lmi_optimum():
     omega, M, st = _ball_like(200)
     res = mu_bounds(M, st, omega=omega)
     k = res.peak_index
-    lmi = _lmi_mixed_bound(M[:, :, k], np.array([b.is_real for b in st.blocks]))
+    lmi = lmi_mixed_upper(M[:, :, k], st, iters=22, rtol=0.0, scale_bound=1e4)
     assert lmi * (1 - 1e-5) <= res.upper[k] <= lmi * (1 + 1e-5)
 
 

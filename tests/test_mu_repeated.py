@@ -9,7 +9,8 @@ Independent reference: the D,G upper bound as a linear matrix inequality
 X block diagonal, positive definite, a full Hermitian block on every repeated
 scalar block and ``d_j I`` on full blocks; G Hermitian, nonzero only on real
 blocks (a full Hermitian block on repeated real blocks).  Solved with cvxpy
-(Clarabel) by bisection on beta; every feasible point is re-checked by the
+(Clarabel) by bisection on beta (``maglev_cli.analysis.mu_lmi``, which the
+descent of ``mu_upper`` does not use); every feasible point is re-checked by the
 eigenvalues of the LMI matrix.  The same LMI with scalar ``d_j I``, ``g_j I``
 blocks shows how much the full blocks gain.
 """
@@ -18,6 +19,7 @@ import numpy as np
 import pytest
 
 from maglev_cli.analysis.mu import mu_bounds
+from maglev_cli.analysis.mu_lmi import lmi_mixed_upper
 from maglev_cli.uncertainty import Block, BlockStructure
 from tests.test_mu import _check_upper_is_exact, _check_worst, _crandn
 
@@ -25,54 +27,8 @@ cp = pytest.importorskip("cvxpy")
 
 
 def _lmi_bound(M, structure, full=True, iters=20):
-    """beta* of the LMI above for square blocks (n_z = n_w per block)."""
-    n = M.shape[0]
-    Xs, Gs, sel = [], [], []
-    for b, sl in zip(structure.blocks, structure.z_slices()):
-        r = sl.stop - sl.start
-        P = np.zeros((r, n))
-        P[np.arange(r), np.arange(sl.start, sl.stop)] = 1.0
-        sel.append(P)
-        rep = b.is_scalar and r > 1 and full
-        Xs.append(cp.Variable((r, r), hermitian=True) if rep else cp.Variable())
-        if b.is_real:
-            Gs.append(cp.Variable((r, r), hermitian=True) if rep else cp.Variable())
-        else:
-            Gs.append(None)
-
-    def blk(V, P):
-        r = P.shape[0]
-        return P.T @ (V if V.ndim == 2 else V * np.eye(r)) @ P
-
-    X = sum(blk(V, P) for V, P in zip(Xs, sel))
-    G = sum(blk(V, P) for V, P in zip(Gs, sel) if V is not None) if any(g is not None for g in Gs) else np.zeros((n, n))
-    MH = M.conj().T
-    beta2 = cp.Parameter(nonneg=True)  # one compiled problem for the whole bisection
-    L = MH @ X @ M + 1j * (G @ M - MH @ G) - beta2 * X
-    cons = [X >> np.eye(n), X << 1e4 * np.eye(n), (L + L.H) / 2 << -1e-9 * np.eye(n)]
-    cons += [cp.abs(g) <= 1e4 for g in Gs if g is not None and g.ndim == 0]
-    cons += [g << 1e4 * np.eye(g.shape[0]) for g in Gs if g is not None and g.ndim == 2]
-    cons += [g >> -1e4 * np.eye(g.shape[0]) for g in Gs if g is not None and g.ndim == 2]
-    prob = cp.Problem(cp.Minimize(0), cons)
-
-    def feasible(beta):
-        beta2.value = beta**2
-        try:
-            prob.solve(solver=cp.CLARABEL)
-        except cp.error.SolverError:
-            return False
-        if prob.status != "optimal":
-            return False
-        Xv = np.asarray(X.value) if not isinstance(X, np.ndarray) else X
-        Gv = np.asarray(G.value) if not isinstance(G, np.ndarray) else G
-        Lv = MH @ Xv @ M + 1j * (Gv @ M - MH @ Gv) - beta**2 * Xv
-        return np.linalg.eigvalsh((Lv + Lv.conj().T) / 2).max() < 0
-
-    lo, hi = 0.0, 1.01 * np.linalg.norm(M, 2)
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
-    return hi
+    """beta* of the LMI above by bisection (maglev_cli.analysis.mu_lmi, certified by eigvalsh at every step)."""
+    return lmi_mixed_upper(M, structure, full_repeated=full, iters=iters, rtol=0.0, scale_bound=1e4)
 
 
 @pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
@@ -114,3 +70,23 @@ def test_repeated_real_block_of_a_rotation_pair():
     assert res.upper[0] == 0.0 and res.lower[0] == 0.0
     rc = mu_bounds(M, st.complexified())
     assert rc.upper[0] == pytest.approx(2.0, rel=1e-6) and rc.lower[0] == pytest.approx(2.0, rel=1e-9)
+
+
+def test_polish_replaces_a_loose_peak_by_the_certified_lmi_bound():
+    """A peak left 50 % above the D,G optimum (as a stalled descent would) comes down to the LMI optimum,
+    never below the certified lower bound; a tight peak is left alone."""
+    from maglev_cli.analysis.mu_lmi import polish_peaks
+
+    rng = np.random.default_rng(5)
+    st = BlockStructure.of([Block("r2", "real_scalar", 2, 2), Block("c", "complex_scalar"), Block("r", "real_scalar")])
+    M = _crandn(rng, st.n_z, st.n_w, 3)
+    res = mu_bounds(M, st)
+    loose = res.upper.copy()
+    k = int(np.argmax(loose))
+    loose[k] *= 1.5
+    polished, n = polish_peaks(M, st, loose, res.lower)
+    assert n >= 1
+    lmi = _lmi_bound(M[:, :, k], st)
+    assert res.lower[k] <= polished[k] <= lmi * (1 + 2e-4)
+    again, n2 = polish_peaks(M, st, res.upper, res.upper)  # zero gap: nothing to do
+    assert n2 == 0 and np.array_equal(again, res.upper)

@@ -10,6 +10,8 @@ of the performance channel (nominal performance).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import control as ct
 import numpy as np
 
@@ -20,6 +22,7 @@ from ..systems import frequency_response, lower_lft, max_real_pole, sigma_max
 from ..uncertainty import BlockStructure
 from .frequency import frequency_grid, refine_peaks
 from .mu import mu_bounds
+from .mu_lmi import polish_peaks
 
 
 def closed_loop(gp: GeneralizedPlant, K: ct.StateSpace) -> ct.StateSpace:
@@ -90,6 +93,12 @@ def verify_controller(
     omega, _ = refine_peaks(upper_of, grid, upper_of(grid))
     M = M_of(omega)
     full = mu_bounds(M, gp.structure, omega=omega)
+    if any(b.is_real for b in gp.structure.blocks):
+        # The mixed descent can stop above the D,G optimum at a peak; the LMI at that frequency is the second
+        # opinion (analysis/mu_lmi.py), so the stored peak and gap are the bounds' own, not the descent's.
+        polished, n_changed = polish_peaks(M, gp.structure, full.upper, full.lower)
+        if n_changed:
+            full = replace(full, upper=polished)
     complex_upper = mixed_d = g_scales = None
     d_scales = full.d_scales
     if any(b.is_real for b in gp.structure.blocks):
