@@ -22,6 +22,7 @@ import scipy.linalg as sla
 import slycot
 
 from .errors import ModelError
+from .systems import response_at
 
 __all__ = [
     "SampledDataLoopResult",
@@ -106,23 +107,13 @@ def _balance_states(A, B, C):
 
 
 def _continuous_response(A, B, C, D, omega: np.ndarray) -> np.ndarray:
-    """``C (j w I - A)^-1 B + D`` as (out, in, F), one batched solve."""
-    n = A.shape[0]
-    if n == 0:
-        return np.repeat(D[:, :, None].astype(complex), omega.size, axis=2)
-    lhs = 1j * omega[:, None, None] * np.eye(n) - A
-    X = np.linalg.solve(lhs, np.broadcast_to(B.astype(complex), (omega.size,) + B.shape))
-    return np.moveaxis(C @ X + D, 0, -1)
+    """``C (j w I - A)^-1 B + D`` as (out, in, F)."""
+    return response_at(A, B, C, D, 1j * np.asarray(omega, dtype=float))
 
 
 def _z_response(A, B, C, D, z: np.ndarray) -> np.ndarray:
-    """``C (z I - A)^-1 B + D`` as (out, in, F), one batched solve."""
-    n = A.shape[0]
-    if n == 0:
-        return np.repeat(D[:, :, None].astype(complex), z.size, axis=2)
-    lhs = z[:, None, None] * np.eye(n) - A
-    X = np.linalg.solve(lhs, np.broadcast_to(B.astype(complex), (z.size,) + B.shape))
-    return np.moveaxis(C @ X + D, 0, -1)
+    """``C (z I - A)^-1 B + D`` as (out, in, F)."""
+    return response_at(A, B, C, D, z)
 
 
 def discrete_frequency_response(sys_dt, omega) -> np.ndarray:

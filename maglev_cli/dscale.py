@@ -43,6 +43,7 @@ import control
 import numpy as np
 
 from maglev_cli.errors import SynthesisError
+from maglev_cli.systems import response_at
 from maglev_cli.uncertainty import BlockStructure
 
 ZETA_MIN = 5e-3
@@ -478,12 +479,7 @@ def _sections(zeros: np.ndarray, poles: np.ndarray) -> tuple[list[np.ndarray], l
 
 def _frequency_response(sys: control.StateSpace, omega: np.ndarray) -> np.ndarray:
     """SISO ``C (j omega I - A)^-1 B + D`` vectorized over frequency."""
-    a, b, c, d = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
-    if a.shape[0] == 0:
-        return np.full(omega.shape, d[0, 0], dtype=complex)
-    stack = 1j * omega[:, None, None] * np.eye(a.shape[0]) - a
-    sol = np.linalg.solve(stack, np.broadcast_to(b, (omega.size,) + b.shape))
-    return (c @ sol)[:, 0, 0] + d[0, 0]
+    return response_at(sys.A, sys.B, sys.C, sys.D, 1j * np.asarray(omega, dtype=float))[0, 0]
 
 
 def _check_stable(sys: control.StateSpace, what: str) -> None:

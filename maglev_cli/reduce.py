@@ -45,6 +45,7 @@ import slycot
 
 from .discretize import negative_feedback
 from .errors import ReductionError
+from .systems import response_at
 
 __all__ = [
     "ReductionResult",
@@ -160,16 +161,7 @@ def frequency_response(A, B, C, D, omega) -> np.ndarray:
     numpy.ndarray
         Complex array shaped (out, in, F).
     """
-    A, B, C, D = (np.asarray(M, dtype=float) for M in (A, B, C, D))
-    omega = np.atleast_1d(np.asarray(omega, dtype=float))
-    n = A.shape[0]
-    if n == 0:
-        return np.repeat(D[:, :, None].astype(complex), omega.size, axis=2)
-    # (F, n, n) stack of (j w I - A); one batched solve for all frequencies.
-    lhs = 1j * omega[:, None, None] * np.eye(n) - A
-    X = np.linalg.solve(lhs, np.broadcast_to(B.astype(complex), (omega.size,) + B.shape))
-    H = C @ X + D  # (F, p, m)
-    return np.moveaxis(H, 0, -1)
+    return response_at(A, B, C, D, 1j * np.atleast_1d(np.asarray(omega, dtype=float)))
 
 
 def _verification_grid(*pole_sets: np.ndarray, n_points: int = 400) -> np.ndarray:

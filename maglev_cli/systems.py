@@ -175,19 +175,27 @@ def frequency_response(sys: ct.StateSpace, omega: np.ndarray) -> np.ndarray:
     ndarray, shape (outputs, inputs, F), complex
     """
     omega = np.asarray(omega, dtype=float)
-    A, B, C, D = (np.asarray(x, dtype=float) for x in (sys.A, sys.B, sys.C, sys.D))
-    n = A.shape[0]
     if sys.dt not in (None, 0) and sys.dt is not True:
         s = np.exp(1j * omega * float(sys.dt))
     else:
         s = 1j * omega
+    return response_at(sys.A, sys.B, sys.C, sys.D, s)
+
+
+def response_at(A, B, C, D, s) -> np.ndarray:
+    """``C (s I - A)^-1 B + D`` at every complex point of ``s``, as (outputs, inputs, len(s)).
+
+    The one batched evaluation every module uses (continuous: ``s = j omega``;
+    discrete: ``s = z = exp(j omega dt)``): a stacked solve of ``(s I - A) X = B``.
+    """
+    A, B, C, D = (np.asarray(x, dtype=float) for x in (A, B, C, D))
+    s = np.atleast_1d(np.asarray(s, dtype=complex))
+    n = A.shape[0]
     if n == 0:
-        return np.repeat(D[:, :, None].astype(complex), omega.size, axis=2)
-    # Batched solve of (sI - A) X = B over the stack of frequencies.
+        return np.repeat(D[:, :, None].astype(complex), s.size, axis=2)
     lhs = s[:, None, None] * np.eye(n)[None] - A[None]
-    X = np.linalg.solve(lhs, np.broadcast_to(B, (omega.size,) + B.shape))
-    H = C[None] @ X + D[None]
-    return np.moveaxis(H, 0, -1)
+    X = np.linalg.solve(lhs, np.broadcast_to(B.astype(complex), (s.size,) + B.shape))
+    return np.moveaxis(C[None] @ X + D[None], 0, -1)
 
 
 def sigma_max(H_omega: np.ndarray) -> np.ndarray:
