@@ -17,7 +17,9 @@ time-varying delta(t)* in ``[-1, 1]``, however fast it varies. It therefore
 also holds for every constant delta. That is the paper's setting ("we regard
 the uncertainty as time-varying"). For constant delta the bound is
 conservative. The independent checks below (a grid over constant delta and a
-mixed-mu analysis) measure how much.
+mixed-mu analysis) measure how much. ``multipliers="dynamic"`` removes most of
+that conservatism with frequency-dependent D/G multipliers, valid for constant
+delta only (:mod:`.lmi_dynamic`).
 
 Why our own: python-control has no LMI synthesis, and the Python packages we
 know of either do not reconstruct the controller or give no control over
@@ -30,7 +32,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import control as ct
 import cvxpy as cp
@@ -39,7 +41,7 @@ import numpy as np
 from ..errors import SynthesisError
 from ..systems import hinf_norm, lower_lft, max_real_pole
 from ..uncertainty import BlockStructure
-from . import lmi_core
+from . import lmi_core, lmi_dynamic
 from .lmi_scaling import ScaledPlant, prepare  # noqa: F401  (ScaledPlant in signatures)
 from .lmi_weights import absorb_control_weight
 
@@ -170,7 +172,7 @@ class _Design:
 
 
 def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_options, what: str,
-                blocks=None) -> _Design:
+                blocks=None, multiplier=None) -> _Design:
     """Minimize gamma; re-solve at ``(1 + margin) gamma_opt``; solve for the controller variables.
 
     The second solve (a feasibility problem) returns an interior point,
@@ -183,7 +185,7 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
     """
     if gamma_margin <= 0:
         raise SynthesisError(f"gamma_margin must be positive (the design needs slack above the optimum), got {gamma_margin}")
-    form = lmi_core.formulate(sp.parts, blocks)
+    form = lmi_core.formulate(sp.parts, blocks, multiplier)
     strict = [e << -eps * np.eye(e.shape[0]) for e in form.lmis.values()]
     prob = cp.Problem(cp.Minimize(form.gamma), strict)
     _, t1 = _solve(prob, solver_options, f"{what} (gamma minimization)")
@@ -192,22 +194,40 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
         raise SynthesisError(f"{what}: the solver returned gamma = {gamma_opt}; the problem is degenerate "
                              "(check that the errors z depend on the exogenous inputs w)")
     gamma_d = gamma_opt * (1.0 + gamma_margin)
-    form = lmi_core.formulate(sp.parts, blocks)
+    form = lmi_core.formulate(sp.parts, blocks, multiplier)
     cons = [form.gamma == gamma_d] + [e << -eps * np.eye(e.shape[0]) for e in form.lmis.values()]
     prob = cp.Problem(cp.Minimize(0), cons)
+    if multiplier is not None:
+        # Dynamic multipliers: with gamma fixed by an equality Clarabel stops with a numerical error; the
+        # same face as "min gamma s.t. gamma >= gamma_d" it solves (lmi_dynamic, measured).
+        prob = cp.Problem(cp.Minimize(form.gamma), [form.gamma >= gamma_d] + cons[1:])
     solver, t2 = _solve(prob, solver_options, f"{what} (design solve at gamma = {gamma_d:.6g})")
+    if multiplier is not None and float(form.gamma.value) > gamma_d * (1.0 + 0.5 * gamma_margin):
+        # "min gamma s.t. gamma >= gamma_d" ended above gamma_d: the (inaccurate) minimization undershot and this
+        # is the optimum, on the boundary; design once more at (1 + margin) times it.
+        gamma_opt = float(form.gamma.value)
+        gamma_d = gamma_opt * (1.0 + gamma_margin)
+        form = lmi_core.formulate(sp.parts, blocks, multiplier)
+        prob = cp.Problem(cp.Minimize(form.gamma), [form.gamma >= gamma_d] +
+                          [e << -eps * np.eye(e.shape[0]) for e in form.lmis.values()])
+        solver, t2b = _solve(prob, solver_options, f"{what} (design solve at gamma = {gamma_d:.6g})")
+        t2 += t2b
     worst = lmi_core.evaluate(form)
     _check_lmis(worst, what)
     values = lmi_core.values(form)
     # Half the smallest margin of the eliminated LMIs: a bounded Omega achieves it.
     margin = 0.5 * min(-v for v in worst.values())
-    oprob, ovar = lmi_core.omega_problem(form, margin)
+    oprob, ovar = lmi_core.omega_problem(form, margin, maximize=multiplier is not None)
     _, t3 = _solve(oprob, solver_options, f"{what} (controller variables)")
     omega = np.asarray(ovar.value, float)
     full = float(np.max(np.linalg.eigvalsh(lmi_core.full_lmi(form, omega))))
     worst["performance (12) with the controller variables"] = full
     _check_lmis(worst, what)
     *mats, cond = lmi_core.reconstruct(sp.parts, values, omega)
+    if multiplier is not None:  # dynamic class (lmi_dynamic); the certified level is the solution's gamma
+        gamma_d = max(gamma_d, float(form.gamma.value))
+        return _Design(values, omega, gamma_opt, gamma_d, solver, (t1, t2, t3), worst, tuple(mats), cond,
+                       multiplier.values(form, sp.pq_scale))
     multiplier = {}
     if sp.parts.Bp.shape[1]:
         D, G = lmi_core.multiplier_values(form, blocks)
@@ -310,8 +330,10 @@ def robust_lmi_synthesis(
     check: bool = True,
     n_grid: int = 21,
     mu: bool = True,
+    multipliers: str = "static",
+    multiplier_poles: Sequence[complex] | None = None,
 ) -> LMIResult:
-    """Robust H-infinity synthesis against a disturbance-filter uncertainty (Theorem 2, static D/G multipliers).
+    """Robust H-infinity synthesis against a disturbance-filter uncertainty (Theorem 2, static or dynamic D/G).
 
     Parameters
     ----------
@@ -342,13 +364,22 @@ def robust_lmi_synthesis(
         Grid points on [-1, 1] per block for the check.
     mu : bool
         Include the mixed-mu analysis in the check.
+    multipliers : {"static", "dynamic"}
+        ``static``: eq. (6). ``dynamic``: frequency-dependent D/G multipliers
+        (:mod:`.lmi_dynamic`), valid for constant delta only, so they need
+        ``time_varying=False``; the controller then has the multiplier's states too.
+    multiplier_poles : sequence, optional
+        Basis poles ``a`` of the dynamic multiplier, rad/s (``a / (s + a)`` for a
+        real ``a > 0``; a complex ``a`` adds its conjugate pair). Default: one pole at
+        the uncertain filter's natural frequency.
 
     Returns
     -------
     LMIResult
         ``gamma`` is the certified robust level; ``closed_loop_norm`` is the norm
         at ``delta = 0``. ``check`` carries the independent verification, and
-        ``multiplier`` the D and G of eq. (6).
+        ``multiplier`` the D and G of eq. (6) (dynamic: also ``poles`` and the basis,
+        see :func:`~.lmi_dynamic.multiplier_response`).
 
     Raises
     ------
@@ -367,9 +398,14 @@ def robust_lmi_synthesis(
     n_p = structure.n_w
     what = "robust LMI synthesis (Theorem 2)"
     blocks = tuple((b.n_w, b.kind) for b in structure.blocks)
+    dynamic = lmi_dynamic.dynamic_multiplier(multipliers, multiplier_poles, time_varying, blocks)
     absorbed = absorb_control_weight(P, n_p, n_y, n_u) if absorb_weight else None
     sp = prepare(absorbed.plant if absorbed else P, n_p, n_y, n_u, blocks=blocks)
-    d = _synthesize(sp, gamma_margin=gamma_margin, eps=eps, solver_options=solver_options, what=what, blocks=blocks)
+    mult = None
+    if dynamic is not None:
+        mult, sp = dynamic.on(sp)  # the multiplier's filter states join the disturbance filter
+    d = _synthesize(sp, gamma_margin=gamma_margin, eps=eps, solver_options=solver_options, what=what, blocks=blocks,
+                    multiplier=mult)
     K = sp.controller(*d.matrices)
     if absorbed:
         K = absorbed.controller(K)
@@ -379,8 +415,11 @@ def robust_lmi_synthesis(
     nominal = close_uncertainty(M, n_p, np.zeros((n_p, n_p)))
     norm, worst_pole = _verify_closed_loop(nominal, d.gamma, norm_tolerance, what)
     notes = list(sp.notes)
-    notes.append("static D/G multipliers: gamma bounds the L2 gain for every time-varying delta(t) in [-1, 1]")
-    if not time_varying:
+    if dynamic is not None:
+        notes.append(dynamic.note(mult))
+    else:
+        notes.append("static D/G multipliers: gamma bounds the L2 gain for every time-varying delta(t) in [-1, 1]")
+    if not time_varying and dynamic is None:
         notes.append("constant delta asked for: the static-multiplier certificate is conservative for it")
     result_check = None
     if check:

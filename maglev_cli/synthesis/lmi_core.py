@@ -97,7 +97,7 @@ def _sym(M):
     return (M + M.T) / 2
 
 
-def formulate(parts: Parts, blocks: tuple[tuple[int, str], ...] | None = None) -> Formulation:
+def formulate(parts: Parts, blocks: tuple[tuple[int, str], ...] | None = None, multiplier=None) -> Formulation:
     """Variables and LMIs (12), (13) for ``parts``, with the controller variables eliminated.
 
     Parameters
@@ -109,6 +109,12 @@ def formulate(parts: Parts, blocks: tuple[tuple[int, str], ...] | None = None) -
         ``complex_scalar`` blocks ``D`` is a full positive definite block.
         ``complex_full`` blocks get ``D = d I``. Only ``real_scalar`` blocks get a
         skew ``G``: a dynamic (complex) uncertainty admits no G.
+    multiplier : object, optional
+        Another multiplier class in place of the static one of eq. (6), e.g.
+        :class:`~.lmi_dynamic.DynamicMultiplier`. Its ``term(v, Rp, Rq)`` returns
+        the quadratic form that replaces ``[p; q]' Pi [p; q]`` (Rp, Rq: the rows
+        of p and of the uncertainty outputs, which may then outnumber p) and its
+        own LMIs; its variables go into ``v``.
     """
     P = parts
     n, n1, n2 = P.n, P.n1, P.n2
@@ -146,14 +152,20 @@ def formulate(parts: Parts, blocks: tuple[tuple[int, str], ...] | None = None) -
     E3 = np.hstack([_z(n_w, 2 * n + n_p), np.eye(n_w)])
     if n_p:
         BBp = cp.vstack([z1_times(P.Bp), X @ P.Bp])
-        Dm, Gm = _multiplier(v, n_p, blocks or ((n_p, "real_scalar"),))
-        Ce = np.hstack([_z(n_p, n1), Cq2, _z(n_p, n1), Cq2])  # C_e of (14): constant after (18)
+        n_q = P.Cq.shape[0]  # n_p, or more for a dynamic multiplier's filtered channels
+        Ce = np.hstack([_z(n_q, n1), Cq2, _z(n_q, n1), Cq2])  # C_e of (14): constant after (18)
         # (p, q) = (Rp, Rq) (xhat, p, w);  Pi-term R' Pi R with Pi = [[-D, G], [G', D]].
         Rp = np.hstack([_z(n_p, 2 * n), np.eye(n_p), _z(n_p, n_w)])
         Rq = np.hstack([Ce, P.Dqp, P.Dqw])
+        if multiplier is None:
+            Dm, Gm = _multiplier(v, n_p, blocks or ((n_p, "real_scalar"),))
+            pi_term = -Rp.T @ Dm @ Rp + _he(Rp.T @ Gm @ Rq) + Rq.T @ Dm @ Rq
+            multiplier_lmis = {"multiplier D > 0": -_sym(Dm)}
+        else:
+            pi_term, multiplier_lmis = multiplier.term(v, Rp, Rq)
         F = cp.hstack([AA, BBp, BBw])
         H = cp.hstack([CCz, P.Dzp, P.Dzw])
-        Q = _he(E1.T @ F) - gamma * (E3.T @ E3) - Rp.T @ Dm @ Rp + _he(Rp.T @ Gm @ Rq) + Rq.T @ Dm @ Rq
+        Q = _he(E1.T @ F) - gamma * (E3.T @ E3) + pi_term
     else:
         F = cp.hstack([AA, BBw])
         H = cp.hstack([CCz, P.Dzw])
@@ -168,7 +180,7 @@ def formulate(parts: Parts, blocks: tuple[tuple[int, str], ...] | None = None) -
         "coupling (13)": -_sym(cp.bmat([[YY, Z1], [Z1.T if n2 else np.eye(n), X]])),
     }
     if n_p:
-        lmis["multiplier D > 0"] = -_sym(Dm)
+        lmis.update(multiplier_lmis)
     return Formulation(v, gamma, lmis, psi, Pc, Qc)
 
 
@@ -270,7 +282,7 @@ def full_lmi(form: Formulation, omega: np.ndarray) -> np.ndarray:
     return _sym(psi + _he(form.P.T @ omega @ form.Q))
 
 
-def omega_problem(form: Formulation, margin: float) -> tuple[cp.Problem, cp.Variable]:
+def omega_problem(form: Formulation, margin: float, maximize: bool = False) -> tuple[cp.Problem, cp.Variable]:
     """SDP for the controller variables at fixed X, T, Pi, gamma: ``Psi + He(P' Omega Q) <= -margin I``.
 
     The projection lemma guarantees a solution for any ``margin`` below the
@@ -279,12 +291,18 @@ def omega_problem(form: Formulation, margin: float) -> tuple[cp.Problem, cp.Vari
     when those margins are 1e-8 of the LMI's scale, which the spindle's
     nearly undamped filter forces, so we solve for Omega numerically. The
     problem has ``(n + n_u)(n + n_y)`` variables and one LMI, and no objective:
-    the solver returns a central, bounded solution.
+    the solver returns a central, bounded solution. With ``maximize`` the
+    margin ``t <= margin`` is maximized instead: where the margin is 1e-10 of
+    the LMI's scale (dynamic multipliers on nearly undamped filters) Clarabel
+    fails on the feasibility form and solves this one.
     """
     psi = _sym(np.asarray(form.psi.value, float))
     a, b = form.P.shape[0], form.Q.shape[0]
     omega = cp.Variable((a, b), name="Omega")
     lmi = psi + _he(form.P.T @ omega @ form.Q)
+    if maximize:
+        t = cp.Variable(name="margin")
+        return cp.Problem(cp.Maximize(t), [_sym(lmi) << -t * np.eye(lmi.shape[0]), t <= margin]), omega
     return cp.Problem(cp.Minimize(0), [_sym(lmi) << -margin * np.eye(lmi.shape[0])]), omega
 
 
