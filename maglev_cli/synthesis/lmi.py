@@ -109,8 +109,15 @@ class LMIResult:
 # ----------------------------------------------------------------------------- solving
 
 
-def _solve(problem: cp.Problem, solver_options: Mapping[str, Mapping] | None, what: str) -> tuple[str, float]:
-    """Solve with Clarabel, then SCS; accept only status ``optimal``. Returns (solver, solve time)."""
+def _solve(problem: cp.Problem, solver_options: Mapping[str, Mapping] | None, what: str,
+           accept_inaccurate: bool = False) -> tuple[str, float]:
+    """Solve with Clarabel, then SCS; accept only status ``optimal``. Returns (solver, solve time).
+
+    With ``accept_inaccurate`` a solver's ``optimal_inaccurate`` point is returned
+    too (the solver name then ends in ``" (inaccurate)"``). Only the gamma
+    minimization asks for it: its value is used as an estimate of the level at
+    which the design solve is attempted, never as a result.
+    """
     opts = {k: dict(v) for k, v in DEFAULT_SOLVER_OPTIONS.items()}
     for k, v in (solver_options or {}).items():
         if k.upper() not in opts:
@@ -130,6 +137,8 @@ def _solve(problem: cp.Problem, solver_options: Mapping[str, Mapping] | None, wh
         status = problem.status
         if status == cp.OPTIMAL:
             return solver, elapsed
+        if status == cp.OPTIMAL_INACCURATE and accept_inaccurate:
+            return f"{solver} (inaccurate)", elapsed
         if status == cp.INFEASIBLE:
             raise SynthesisError(
                 f"{what}: the LMIs are infeasible ({solver}); no controller meets the requirement with these "
@@ -188,20 +197,39 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
     form = lmi_core.formulate(sp.parts, blocks, multiplier)
     strict = [e << -eps * np.eye(e.shape[0]) for e in form.lmis.values()]
     prob = cp.Problem(cp.Minimize(form.gamma), strict)
-    _, t1 = _solve(prob, solver_options, f"{what} (gamma minimization)")
-    gamma_opt = float(form.gamma.value)
+    # The minimum sits on the boundary of the feasible set, where the interior-point iterations of a badly
+    # conditioned problem (the spindle's lightly damped filter) stall short of full accuracy. Its value is
+    # only the level at which the design solve below is tried; that solve is an interior feasibility problem,
+    # must be accurate, and is re-checked in full.
+    minimizer, t1 = _solve(prob, solver_options, f"{what} (gamma minimization)", accept_inaccurate=True)
+    gamma_opt = float(form.gamma.value) if form.gamma.value is not None else float("nan")
+    if minimizer.endswith("(inaccurate)") and not (np.isfinite(gamma_opt) and gamma_opt > 0):
+        raise SynthesisError(
+            f"{what} (gamma minimization): no solver reached an accurate solution, and the stalled estimate "
+            f"gamma = {gamma_opt} is unusable; raise the solver's iteration and time limits (solver_options), "
+            "rescale the weights or raise the damping of a lightly damped disturbance filter (zeta)"
+        )
     if not np.isfinite(gamma_opt) or gamma_opt <= 0:
         raise SynthesisError(f"{what}: the solver returned gamma = {gamma_opt}; the problem is degenerate "
                              "(check that the errors z depend on the exogenous inputs w)")
-    gamma_d = gamma_opt * (1.0 + gamma_margin)
-    form = lmi_core.formulate(sp.parts, blocks, multiplier)
-    cons = [form.gamma == gamma_d] + [e << -eps * np.eye(e.shape[0]) for e in form.lmis.values()]
-    prob = cp.Problem(cp.Minimize(0), cons)
-    if multiplier is not None:
-        # Dynamic multipliers: with gamma fixed by an equality Clarabel stops with a numerical error; the
-        # same face as "min gamma s.t. gamma >= gamma_d" it solves (lmi_dynamic, measured).
-        prob = cp.Problem(cp.Minimize(form.gamma), [form.gamma >= gamma_d] + cons[1:])
-    solver, t2 = _solve(prob, solver_options, f"{what} (design solve at gamma = {gamma_d:.6g})")
+    # Design solve at (1 + margin) gamma_opt; when the minimization was inaccurate its gamma may sit slightly
+    # outside the feasible set, so the level is raised (margin x3, x10) before giving up.
+    tries = [gamma_margin] + ([3.0 * gamma_margin, 10.0 * gamma_margin] if minimizer.endswith("(inaccurate)") else [])
+    for i, m in enumerate(tries):
+        gamma_d = gamma_opt * (1.0 + m)
+        form = lmi_core.formulate(sp.parts, blocks, multiplier)
+        cons = [form.gamma == gamma_d] + [e << -eps * np.eye(e.shape[0]) for e in form.lmis.values()]
+        prob = cp.Problem(cp.Minimize(0), cons)
+        if multiplier is not None:
+            # Dynamic multipliers: with gamma fixed by an equality Clarabel stops with a numerical error; the
+            # same face as "min gamma s.t. gamma >= gamma_d" it solves (lmi_dynamic, measured).
+            prob = cp.Problem(cp.Minimize(form.gamma), [form.gamma >= gamma_d] + cons[1:])
+        try:
+            solver, t2 = _solve(prob, solver_options, f"{what} (design solve at gamma = {gamma_d:.6g})")
+            break
+        except SynthesisError:
+            if i == len(tries) - 1:
+                raise
     if multiplier is not None and float(form.gamma.value) > gamma_d * (1.0 + 0.5 * gamma_margin):
         # "min gamma s.t. gamma >= gamma_d" ended above gamma_d: the (inaccurate) minimization undershot and this
         # is the optimum, on the boundary; design once more at (1 + margin) times it.
