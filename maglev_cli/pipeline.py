@@ -20,7 +20,7 @@ from . import artifacts
 from .errors import SpecError
 from .interconnect import GeneralizedPlant, assemble
 from .plants import PlantModel, build_plant_model
-from .results import DesignResult, ReferenceResult, RunResult, VerificationResult
+from .results import DesignResult, ReferenceResult, RunResult
 from .spec import LOOP_SHAPING_METHODS, AnalysisSpec, Spec, load_spec
 from .systems import is_stable
 
@@ -209,6 +209,7 @@ def run_design(
     spec: Spec, name: str, gp: GeneralizedPlant, plant: PlantModel, progress: Progress = _quiet
 ) -> DesignResult:
     """Synthesize, verify, reduce, discretize and simulate one design of the spec."""
+    from .disturbance_stages import disturbance_study, zeta_check
     from .stages import discretize_stage, reduce_loop_shaping_stage, reduce_stage, simulate_stage, simulation_plants
     from .synthesis.dispatch import synthesize
 
@@ -225,8 +226,8 @@ def run_design(
     K = result.controller
     if getattr(design, "check_zeta", None) is not None and filters:
         with timed(f"{name}: check at zeta = {design.check_zeta:g}", times, progress):
-            result = replace(result, attrs={**result.attrs, **_zeta_check(spec, name, plant, result, design.check_zeta,
-                                                                          progress)})
+            result = replace(result, attrs={**result.attrs, **zeta_check(spec, name, plant, result, design.check_zeta,
+                                                                         progress)})
     verification = dict(result.verification)
     messages = list(result.messages)
     changes: dict = {}
@@ -272,7 +273,7 @@ def run_design(
         attrs.update(nl_attrs)
     if spec.disturbance_study is not None:
         with timed(f"{name}: disturbance study", times, progress):
-            changes["studies"] = {"disturbance": _disturbance_study(spec, plant, K, design, filters)}
+            changes["studies"] = {"disturbance": disturbance_study(spec, plant, K, design, filters)}
     changes["attrs"] = attrs
     return replace(
         result,
@@ -281,64 +282,6 @@ def run_design(
         stage_times={k.split(": ", 1)[-1].split(" ")[0]: v for k, v in times.items()},
         **changes,
     )
-
-
-def _zeta_check(spec: Spec, name: str, plant: PlantModel, result: DesignResult, zeta: float, progress: Progress) -> dict:
-    """The LMI design's robust-performance re-check with the filters' damping set to ``zeta``."""
-    from .synthesis.lmi_check import robust_performance_check
-    from .synthesis.lmi_design import uncertainty_structure
-    from .systems import lower_lft
-
-    gp = build_generalized_plant(spec, plant, name, {"zeta": zeta})
-    M = lower_lft(gp.system, result.controller, gp.n_y, gp.n_u)
-    c = robust_performance_check(M, uncertainty_structure(name, gp), result.gamma,
-                                 n_grid=getattr(spec.designs[name], "check_grid", 21))
-    progress(f"  with zeta = {zeta:g}: constant-delta grid worst {c.worst_norm:.5g} (gamma {result.gamma:.5g}), "
-             f"RP mu at gamma {c.mu_upper_peak:.4f} (lower {c.mu_lower_peak:.4f}), all stable: {c.all_stable}")
-    return {"check_zeta": zeta, "check_zeta_worst_grid_norm": float(c.worst_norm),
-            "check_zeta_rp_mu_upper": float(c.mu_upper_peak), "check_zeta_rp_mu_lower": float(c.mu_lower_peak),
-            "check_zeta_all_stable": bool(c.all_stable), "check_zeta_passed": bool(c.passed)}
-
-
-def _disturbance_study(spec: Spec, plant: PlantModel, K, design, filters) -> dict:
-    """The AMB paper's Figs. 5-9 for one controller (:mod:`maglev_cli.disturbance_study`)."""
-    import numpy as np
-
-    from .disturbance_study import StudySettings, study
-
-    ds = spec.disturbance_study
-    f = spec.systems[ds.filter].disturbance_filter
-    if ds.output >= plant.system.noutputs:
-        raise SpecError("disturbance_study.output", f"the plant has {plant.system.noutputs} outputs")
-    W_T = build_systems(spec)[ds.W_T] if ds.W_T else None
-    st = StudySettings(
-        omega0=f.frequency, zoom=ds.zoom, output=ds.output, drift_r=ds.drift.r, drift_period=ds.drift.period,
-        t_final=ds.drift.t_final, dt=ds.drift.dt, eccentricity=ds.drift.eccentricity, tilt=ds.drift.tilt,
-        speeds_rpm=np.linspace(ds.speeds_rpm[0], ds.speeds_rpm[1], ds.n_speeds), W_T=W_T,
-        parameters=dict(spec.plant.parameters),
-    )
-    r = filters[ds.filter].r if ds.filter in filters and design.method == "robust_lmi" else None
-    return study(plant.system, K, st, r)
-
-
-def _compare_with_nominal(spec: Spec, designs: list[DesignResult], progress: Progress) -> list[DesignResult]:
-    """Each robust design's sensitivity in its band against the nominal (hinf_lmi) design's (Fig. 6)."""
-    from .disturbance_study import band_comparison
-
-    nominal = next((d for d in designs if d.method == "hinf_lmi" and "disturbance" in d.studies), None)
-    if nominal is None:
-        return designs
-    out = []
-    for d in designs:
-        r = d.attrs.get("r")
-        if d is not nominal and "disturbance" in d.studies and r:
-            frac = band_comparison(nominal.studies["disturbance"], d.studies["disturbance"], float(r))
-            st = {**d.studies["disturbance"], "band_fraction_below_nominal": frac, "nominal_design": nominal.name}
-            progress(f"  {d.name} (r = {r:g}): sigma_max(S) below the nominal design's on {frac:.0%} of "
-                     f"[omega0 (1 - r), omega0 (1 + r)]")
-            d = replace(d, studies={**d.studies, "disturbance": st})
-        out.append(d)
-    return out
 
 
 def analyze_reference(spec: Spec, name: str, gp: GeneralizedPlant) -> ReferenceResult:
@@ -389,7 +332,9 @@ def run_spec(spec: Spec, spec_text: str, progress: Progress = _quiet) -> RunResu
         designs.append(run_design(spec, name, gp, plant, progress))
         times[f"design_{name}"] = time.perf_counter() - t0
     if spec.disturbance_study is not None:
-        designs = _compare_with_nominal(spec, designs, progress)
+        from .disturbance_stages import compare_with_nominal
+
+        designs = compare_with_nominal(designs, progress)
     references = []
     if spec.references:
         with timed("references", times, progress):

@@ -65,7 +65,7 @@ def lmi_mixed_upper(
     G = np.zeros((n_w, n_z))
     cons = []
     for b, Pz, Pw in sel:
-        rz, rw = Pz.shape[0], Pw.shape[0]
+        rz = Pz.shape[0]
         if b.is_scalar and rz > 1 and full_repeated:
             X = cp.Variable((rz, rz), hermitian=True)
             cons += [X >> np.eye(rz), X << scale_bound * np.eye(rz)]
