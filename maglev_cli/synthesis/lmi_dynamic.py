@@ -49,14 +49,19 @@ join the filter states ``x2``: the augmented plant keeps eq. (10)'s structure
 (``A21 = 0``, ``B_u2 = 0``, r sees no plant state). Theorem 2 needs no structure
 of the multiplier (Remark 3), so (12)-(13) hold for the augmented plant with
 ``[p; q]' Pi [p; q]`` replaced by ``r' M r``, ``M = [[-D, G], [G', D]]``; the
-controller variables are eliminated as in :mod:`.lmi_core`. A solution with
-storage ``X_cl > 0`` gives, by Parseval, the frequency-domain inequality of
-Megretski and Rantzer (1997, Thm. 1) for the closed loop, whose IQC theorem
-(soft IQC, homotopy ``tau delta``, ``tau in [0, 1]``) then bounds ``||w -> z||``
-by gamma for every constant ``|delta| <= 1``. It needs the loop stable at
-delta = 0, which (12) does not imply here (M is indefinite on the multiplier
-states) and :func:`~.lmi.robust_lmi_synthesis` checks explicitly;
-well-posedness follows from (12) at infinity, where ``psi = [1; 0]``.
+controller variables are eliminated as in :mod:`.lmi_core`. Why a solution
+certifies gamma: once the closed loop is stable at delta = 0 (then so is the
+augmented A, block triangular with the stable basis), substituting
+``x = (j w I - A)^-1 (B_p p + B_w w)`` into (12) removes the storage term and
+leaves, at every ``w`` including infinity, the frequency-domain inequality
+``r^* M r + |z|^2 / gamma - gamma |w|^2 <= -e (|p|^2 + |w|^2)`` (KYP lemma,
+the easy direction; Megretski and Rantzer 1997, Thm. 1). With ``p = delta q``
+the first term is ``>= 0`` by the display above, so ``|z| <= gamma |w|``
+pointwise, and with ``w = 0`` no ``delta`` in [-1, 1] puts a closed-loop pole on
+the axis: by continuity from delta = 0 the loop is stable and ``||w -> z|| <=
+gamma`` for every constant ``|delta| <= 1``. (12) does not imply stability at
+delta = 0 here (M is indefinite on the multiplier states);
+:func:`~.lmi.robust_lmi_synthesis` checks it explicitly.
 
 The static multiplier is the special case ``D = diag(D0, 0)``,
 ``G = diag(G0, 0)`` (KYP with ``Z = z I``, small ``z > 0``; storage on the new
