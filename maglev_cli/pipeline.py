@@ -222,6 +222,9 @@ def run_design(
         time_varying = any(f.time_varying for f in filters.values()) if filters else True
         if getattr(design, "time_varying", None) is not None:
             time_varying = design.time_varying
+        if getattr(design, "multipliers", "static") == "dynamic" and time_varying:
+            raise SpecError(f"designs.{name}.time_varying", "dynamic multipliers hold for constant delta only; set "
+                            "time_varying: false (or use multipliers: static for time-varying delta)")
         result = synthesize(name, design, gp, grid, progress, plant=plant, systems=systems, time_varying=time_varying)
     K = result.controller
     if getattr(design, "check_zeta", None) is not None and filters:

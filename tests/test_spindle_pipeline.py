@@ -100,6 +100,12 @@ def test_bad_study_and_filter_input_names_the_key():
         build_generalized_plant(spec, build_plant(spec))
 
 
+def test_dynamic_multipliers_with_time_varying_delta_is_a_spec_error():
+    spec = parse_spec(SMALL.replace("time_varying: false, ", ""))
+    with pytest.raises(SpecError, match=r"designs\.dynamic\.time_varying: dynamic multipliers hold for constant"):
+        run_spec(spec, "")
+
+
 def test_unstabilizable_speed_is_a_spec_error(monkeypatch):
     """A speed at which the plant loses stabilizability: the model's check becomes a spec error (exit 2)."""
     monkeypatch.setattr(spindle, "_unstabilizable_modes", lambda A, B, tol=1e-9: [complex(135.4)])
@@ -130,6 +136,7 @@ uncertainty:
 designs:
   nominal: {method: hinf_lmi}
   robust: {method: robust_lmi, r: 0.1, check_grid: 11}
+  dynamic: {method: robust_lmi, r: 0.1, check_grid: 11, time_varying: false, multipliers: dynamic}
 """
 
 
@@ -142,8 +149,12 @@ def test_lmi_designs_end_to_end_small_problem(tmp_path):
     spec_path = tmp_path / "small.yaml"
     spec_path.write_text(SMALL)
     out = run_design_file(spec_path, tmp_path / "results")
-    nominal, robust = out.run.designs
+    nominal, robust, dynamic = out.run.designs
     assert out.report_path.is_file()
+    # Dynamic multipliers (constant delta) contain the static class: gamma no larger, and re-checked alike.
+    assert dynamic.attrs["multipliers"] == "dynamic" and not dynamic.attrs["time_varying"]
+    assert dynamic.attrs["gamma_optimal"] <= robust.attrs["gamma_optimal"] * (1 + 1e-3)
+    assert dynamic.attrs["check_passed"]
     rows, _ = analyze_source(out.h5_path, "robust/full", lambda _: None)
     assert rows[0]["mu_peak"] == pytest.approx(robust.verification["full"].mu_peak, rel=1e-3)
     assert nominal.attrs["gamma_riccati"] == pytest.approx(nominal.attrs["gamma_optimal"], rel=0.02)
