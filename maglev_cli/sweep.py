@@ -139,7 +139,7 @@ def _run_one(args: tuple[str, str, str, dict]) -> dict:
         row["gamma"] = float(result.gamma)
         sim = result.simulations.get(metrics_from)
         if sim is None:
-            raise SpecError(f"sweeps.*.metrics_from", f"no simulation {metrics_from!r}; have {', '.join(result.simulations) or 'none'}")
+            raise SpecError("sweeps.*.metrics_from", f"no simulation {metrics_from!r}; have {', '.join(result.simulations) or 'none'}")
         for m in ("overshoot", "rise_time", "settling_time", "peak"):
             row[m] = float(sim.attrs.get(m, math.nan))
         row["stable"] = bool(sim.attrs.get("stable", False))

@@ -215,7 +215,12 @@ def test_speed_robustness_small_gain_implies_stability(riccati_spindle_controlle
     assert out["speed_mu_upper_peak"] <= out["speed_small_gain_peak"] * (1 + 1e-6)
     if out["speed_mu_upper_peak"] < 1:  # a sufficient condition: it must not contradict the exact poles
         assert out["stable_all_speeds"]
-    # The LFT is exact: the rpm-0 closed loop from the plant rebuilt equals A_cl + (0 - w_1200) Bg Cg.
+    # The speed LFT rests on A being affine in the speed (A_g from 1200 and 1201 rpm): the plant rebuilt at
+    # 0 and 10000 rpm must equal that extrapolation, and the radius is the largest deviation from 1200 rpm.
+    A0, A1 = spindle.spindle_matrices({}).A, spindle.spindle_matrices({"speed_rpm": 1201.0}).A
+    for rpm in (0.0, 10000.0):
+        np.testing.assert_allclose(spindle.spindle_matrices({"speed_rpm": rpm}).A, A0 + (rpm - 1200.0) * (A1 - A0),
+                                   rtol=1e-9, atol=1e-9 * np.abs(A0).max())
     assert out["speed_radius_rpm"] == pytest.approx(8800.0)
 
 

@@ -125,12 +125,6 @@ def _speed_figure(studies: dict, dpi: int) -> str:
     return render_png(fig, dpi)
 
 
-def _number(st: dict, key: str, attrs: bool = False):
-    src = st["_attrs"] if attrs else st
-    v = src.get(key)
-    return None if v is None else (float(v) if not isinstance(v, (bool, np.bool_)) else bool(v))
-
-
 def _table(studies: dict) -> str:
     headers = ["design", "method", "r", "gamma", "gamma_opt", "norm at delta = 0", "worst norm, constant delta",
                "RP mu at gamma (upper / lower)", "max sigma(S) in band", "band share below nominal",

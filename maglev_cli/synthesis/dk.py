@@ -198,7 +198,7 @@ def _constant_scaled_plant(gp: GeneralizedPlant, K: ct.StateSpace, omega: np.nda
     """
     from scipy.optimize import minimize
 
-    from ..systems import frequency_response, lower_lft, sigma_max, static_gain
+    from ..systems import frequency_response, lower_lft, sigma_max
 
     st = gp.structure
     M = frequency_response(lower_lft(gp.system, K, gp.n_y, gp.n_u), omega)[: st.n_z, : st.n_w]
