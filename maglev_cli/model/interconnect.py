@@ -195,10 +195,7 @@ def assemble(
     B = _block_diag([np.asarray(s.B, float) for s in stacked])
     C = _block_diag([np.asarray(s.C, float) for s in stacked])
     D = _block_diag([np.asarray(s.D, float) for s in stacked])
-    loop = np.eye(F.shape[0]) - F @ D
-    if np.linalg.cond(loop) > 1e12:
-        raise SpecError(f"{key}.sums", "the interconnection has an algebraic loop with no unique solution (I - F D singular)")
-    R = np.linalg.solve(loop, np.hstack([F @ C, H]))
+    R = _solve_feedthrough(F, D, np.hstack([F @ C, H]), key)
     n = A.shape[0]
     U_x, U_w = R[:, :n], R[:, n:]
     Y_x = C + D @ U_x
@@ -297,6 +294,46 @@ def _structure(uncertainty, spec, exo_names, free, width_of, key):
 def _names(signals: str | Sequence[str]) -> list[str]:
     """A block's ``w`` or ``z``: one signal name or a list of names (stacked in order)."""
     return [signals] if isinstance(signals, str) else list(signals)
+
+
+def _solve_feedthrough(F: np.ndarray, D: np.ndarray, rhs: np.ndarray, key: str) -> np.ndarray:
+    """``(I - F D)^-1 rhs``: the block inputs through the direct feedthrough, loops detected structurally.
+
+    An algebraic loop is a cycle in the graph "block input i feeds block input j through a nonzero
+    feedthrough"; it is read from the nonzero pattern of ``F D``, not from its numbers, so that gains of
+    1e-6 and 1e6 in a chain (hand scaling) are never mistaken for a loop. Without a cycle ``N = F D`` is
+    nilpotent and ``(I - N)^-1 = I + N + ... + N^(m-1)`` exactly, in topological order: no matrix is
+    inverted at all. Only a structural loop goes through a linear solve, and is refused when ``I - F D``
+    is singular relative to its own (row- and column-equilibrated) size.
+    """
+    N = F @ D
+    m = N.shape[0]
+    pattern = (np.abs(F) > 0).astype(float) @ (np.abs(D) > 0).astype(float) > 0
+    order, remaining = [], set(range(m))  # input i depends on input j when pattern[i, j]
+    deps = {i: set(np.flatnonzero(pattern[i])) for i in range(m)}
+    while True:
+        ready = [i for i in sorted(remaining) if not (deps[i] & remaining)]
+        if not ready:
+            break
+        order.extend(ready)
+        remaining.difference_update(ready)
+    if not remaining:
+        # forward substitution in dependency order: U_i = rhs_i + sum_j N_ij U_j over j already known
+        U = np.zeros_like(rhs, dtype=float)
+        for i in order:
+            U[i] = rhs[i] + N[i] @ U
+        return U
+    loop = np.eye(m) - N
+    # equilibrate before the conditioning test: units (metres against volts) must not look like a singular loop
+    r = np.max(np.abs(loop), axis=1)
+    c = np.max(np.abs(loop / np.where(r > 0, r, 1.0)[:, None]), axis=0)
+    if not (np.all(r > 0) and np.all(c > 0)) or np.linalg.cond(loop / r[:, None] / c[None, :]) > 1e12:
+        raise SpecError(
+            f"{key}.sums",
+            "the interconnection has an algebraic loop with no unique solution (I - F D singular) through block "
+            f"inputs {sorted(int(i) for i in remaining)} (counted over all blocks' inputs, in block order)",
+        )
+    return np.linalg.solve(loop, rhs)
 
 
 def _block_diag(mats: list[np.ndarray]) -> np.ndarray:
