@@ -15,11 +15,13 @@ from typing import Mapping
 
 import control as ct
 
-from maglev_cli.errors import SpecError
+from maglev_cli.errors import ModelError, SpecError
 from maglev_cli.model.interconnect import GeneralizedPlant, assemble
-from maglev_cli.model.lti import disturbance_filter, lti_system
+from maglev_cli.model.lti import disturbance_filter, lti_system, parametric_system
+from maglev_cli.model.parametric import UncertainParameter
 from maglev_cli.model.plants import PlantModel, build_plant_model
 from maglev_cli.spec import BlockConnection, Spec, UncertaintyBlockSpec
+from maglev_cli.spec.forms import form_names
 from maglev_cli.systems import is_stable
 
 
@@ -56,11 +58,13 @@ def build_plant(spec: Spec) -> PlantModel:
     if p.model is not None:
         model = build_plant_model(p.model, p.parameters, {k: v.bounds() for k, v in p.uncertain_parameters.items()})
     else:
-        sys = lti_system(p, "plant")
+        nominal = p.nominal_values
+        sys = lti_system(p, "plant", nominal)
         model = PlantModel(
             system=sys,
             input_names=tuple(f"u{i}" for i in range(sys.ninputs)),
             output_names=tuple(f"y{i}" for i in range(sys.noutputs)),
+            parameters=nominal,
         )
     names_in = tuple(p.inputs) if p.inputs else model.input_names
     names_out = tuple(p.outputs) if p.outputs else model.output_names
@@ -68,7 +72,26 @@ def build_plant(spec: Spec) -> PlantModel:
         raise SpecError("plant.inputs", f"{len(names_in)} names for {model.system.ninputs} plant inputs")
     if len(names_out) != model.system.noutputs:
         raise SpecError("plant.outputs", f"{len(names_out)} names for {model.system.noutputs} plant outputs")
-    return replace(model, input_names=names_in, output_names=names_out)
+    model = replace(model, input_names=names_in, output_names=names_out)
+    if p.model is None and p.uncertain:
+        lft = parametric_system(p, "plant", _uncertain_parameters(p), {
+            k: v for k, v in p.nominal_values.items() if k not in p.uncertain})
+        model = replace(model, interconnection_system=lft.system, interconnection_inputs=names_in,
+                        interconnection_outputs=names_out, real_blocks=tuple(lft.blocks))
+    return model
+
+
+def _uncertain_parameters(p) -> dict[str, UncertainParameter]:
+    """The uncertain parameters of an LTI-form plant (``plant.parameters`` entries and ``uncertain_parameters``)."""
+    nominal = p.nominal_values
+    out = {}
+    for name, bounds in p.uncertain.items():
+        where = f"plant.parameters.{name}" if name not in p.uncertain_parameters else f"plant.uncertain_parameters.{name}"
+        try:
+            out[name] = UncertainParameter(name, nominal[name], **bounds.bounds())
+        except ModelError as exc:
+            raise SpecError(where, str(exc)) from None
+    return out
 
 
 def build_systems(
@@ -99,10 +122,18 @@ def build_systems(
     """
     entries = dict(spec.systems)
     entries.update(overrides or {})
+    # Weights may use the plant's numeric parameters; an uncertain one has no single value for a weight.
+    uncertain = set(spec.plant.uncertain) if spec.plant.model is None else set()
+    values = {k: v for k, v in spec.plant.nominal_values.items() if k not in uncertain} \
+        if spec.plant.model is None else {}
     out = {}
     for name, form in entries.items():
         where = f"{override_key}.{name}" if overrides and name in overrides else f"systems.{name}"
-        sys = lti_system(form, where)
+        used = sorted(form_names(form) & uncertain)
+        if used:
+            raise SpecError(where, f"uses the uncertain plant parameter {used[0]!r}; a weight or filter is fixed: "
+                            "give it numbers or certain parameters")
+        sys = lti_system(form, where, values)
         if sys.nstates and not is_stable(sys, margin=0.0):
             raise SpecError(where, "has a pole in the closed right half plane; weights and filters must be stable")
         out[name] = sys
@@ -208,6 +239,8 @@ def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | Non
     overrides = design_system_overrides(spec, design_key, filter_update)
     systems = build_systems(spec, overrides, override_key=f"designs.{design_key}.systems")
     for i, b in enumerate(spec.uncertainty):
+        if b.w is None:
+            raise SpecError(f"uncertainty[{i}].kind", f"{b.kind!r} blocks are not wired yet; give w and z")
         if b.kind == "real_scalar":
             raise SpecError(
                 f"uncertainty[{i}].kind",
@@ -226,9 +259,11 @@ def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | Non
         return assemble(ic, systems, unc)
     systems["plant"] = plant.interconnection_system
     blocks = [(b.name, b.n_z) for b in plant.real_blocks]
+    # A physical model names its inputs one signal each; an LTI-form plant may take one wide signal.
     ic, unc = _with_lft_channels(ic, unc, "plant", blocks, len(plant.interconnection_inputs),
-                                 len(plant.interconnection_outputs), "plant.uncertain_parameters",
-                                 input_names=plant.interconnection_inputs)
+                                 len(plant.interconnection_outputs),
+                                 "plant.uncertain_parameters" if spec.plant.model is not None else "plant.parameters",
+                                 input_names=plant.interconnection_inputs if spec.plant.model is not None else None)
     return assemble(ic, systems, unc)
 
 

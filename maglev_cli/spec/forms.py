@@ -3,16 +3,62 @@
 Pure data: each form checks its own numbers (exactly one form per system,
 roots readable, one damping given); turning a form into a system is the
 model's job (:func:`maglev_cli.model.lti.lti_system`).
+
+Every number of the forms ``ss``, ``tf``, ``zpk``, ``corners``,
+``second_order`` and ``gain`` (and ``factor``) may be an expression
+(:data:`Value`, grammar in :mod:`maglev_cli.spec.expressions`): an expression
+without names is replaced by its value here (``"1/1e-7"`` -> 1e7); one with
+names (``"ki/m"``) is kept as text and evaluated where the plant's parameters
+are known (:mod:`maglev_cli.model.lti`). :func:`form_entries` lists a form's
+entries with their key paths.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Annotated, Any, Iterator
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import BeforeValidator, Field, field_validator, model_validator
 
-from maglev_cli.spec.base import Matrix, StrictModel
+from maglev_cli.spec.base import StrictModel
+from maglev_cli.spec.expressions import constant_value, parse_expression
+
+
+def check_value(value: Any) -> float | str:
+    """Accept a number or an expression as a form entry.
+
+    Parameters
+    ----------
+    value : number or str
+        A number, or expression text (numbers, names, ``+ - * / ^``, parentheses).
+
+    Returns
+    -------
+    float or str
+        The number (a constant expression evaluated), or the expression text when it uses names.
+
+    Raises
+    ------
+    ValueError
+        A boolean, another type, a non-finite number or an expression that does not parse.
+    """
+    if isinstance(value, bool):
+        raise ValueError("expected a number or an expression, got a boolean")
+    if isinstance(value, (int, float)):
+        number = float(value)
+        if not math.isfinite(number):
+            raise ValueError(f"{value} is not a finite number")
+        return number
+    if isinstance(value, str):
+        constant = constant_value(parse_expression(value))
+        return constant if constant is not None else value.strip()
+    raise ValueError(f"expected a number or an expression, got {type(value).__name__}")
+
+
+#: A form entry: a number or an expression over named parameters (kept as text when it has names).
+Value = Annotated[float | str, BeforeValidator(check_value)]
+#: A matrix of form entries (a list of rows).
+ValueMatrix = list[list[Value]]
 
 
 def parse_complex(value: Any) -> list[complex]:
@@ -40,6 +86,35 @@ def parse_complex(value: Any) -> list[complex]:
     return roots
 
 
+def parse_root_or_expression(value: Any) -> list[complex | str]:
+    """Parse one root entry of a ``zpk`` form: a root as :func:`parse_complex` reads it, or a real expression.
+
+    Parameters
+    ----------
+    value : number, [re, im] or str
+        A root (see :func:`parse_complex`) or an expression for a real root (``"-ks/m"``).
+
+    Returns
+    -------
+    list of complex or str
+        The root(s); an expression with names stays text.
+
+    Raises
+    ------
+    ValueError
+        If ``value`` is neither a root nor an expression.
+    """
+    try:
+        return list(parse_complex(value))
+    except ValueError as exc:
+        if not isinstance(value, str):
+            raise
+        try:
+            return [check_value(value)]
+        except ValueError as exc2:
+            raise ValueError(f"{exc}; as an expression: {exc2}") from None
+
+
 def _parse_root(value: Any) -> list[complex]:
     if isinstance(value, bool):
         raise ValueError("a root must be a number, not a boolean")
@@ -63,64 +138,75 @@ def _parse_root(value: Any) -> list[complex]:
 
 
 class StateSpaceForm(StrictModel):
-    """``A, B, C, D`` matrices (lists of rows)."""
+    """``A, B, C, D`` matrices (lists of rows); entries may be expressions."""
 
-    A: Matrix = Field(default_factory=list)
-    B: Matrix = Field(default_factory=list)
-    C: Matrix = Field(default_factory=list)
-    D: Matrix
+    A: ValueMatrix = Field(default_factory=list)
+    B: ValueMatrix = Field(default_factory=list)
+    C: ValueMatrix = Field(default_factory=list)
+    D: ValueMatrix
 
 
 class TransferFunctionForm(StrictModel):
-    """SISO ``num(s) / den(s)``, coefficients highest power first."""
+    """SISO ``num(s) / den(s)``, coefficients highest power first; coefficients may be expressions."""
 
-    num: list[float]
-    den: list[float]
+    num: list[Value]
+    den: list[Value]
 
 
 class ZeroPoleGainForm(StrictModel):
-    """SISO ``gain * prod(s - z) / prod(s - p)``; complex roots as 'a±bj', [re, im] or listed in pairs."""
+    """SISO ``gain * prod(s - z) / prod(s - p)``; complex roots as 'a±bj', [re, im] or listed in pairs.
+
+    A real root may be an expression (``"-ks/m"``); complex roots are numbers.
+    """
 
     zeros: list[Any] = Field(default_factory=list)
     poles: list[Any] = Field(default_factory=list)
-    gain: float
+    gain: Value
 
     @field_validator("zeros", "poles")
     @classmethod
-    def _roots(cls, values: list[Any]) -> list[complex]:
-        roots: list[complex] = []
+    def _roots(cls, values: list[Any]) -> list[complex | str]:
+        roots: list[complex | str] = []
         for v in values:
-            roots.extend(parse_complex(v))
+            roots.extend(parse_root_or_expression(v))
         return roots
 
 
-class CornerForm(StrictModel):
-    """SISO ``gain * prod(1 + s/z) / prod(1 + s/p)`` with corner frequencies in rad/s."""
+def _positive_if_number(value: float | str | None, what: str) -> None:
+    if isinstance(value, float) and not value > 0:
+        raise ValueError(f"{what} must be positive, got {value:g}")
 
-    gain: float
-    zeros: list[float] = Field(default_factory=list)
-    poles: list[float] = Field(default_factory=list)
+
+class CornerForm(StrictModel):
+    """SISO ``gain * prod(1 + s/z) / prod(1 + s/p)`` with corner frequencies in rad/s (entries may be expressions)."""
+
+    gain: Value
+    zeros: list[Value] = Field(default_factory=list)
+    poles: list[Value] = Field(default_factory=list)
 
 
 class SecondOrderForm(StrictModel):
     """``gain * omega_n^2 / (s^2 + 2 zeta omega_n s + omega_n^2)``; ``overshoot`` (0..1) may replace ``zeta``.
 
     The overshoot of a unit step gives ``zeta = -ln(OS) / sqrt(pi^2 + ln(OS)^2)`` (the stage paper's eq. 24).
+    ``omega_n``, ``zeta`` and ``gain`` may be expressions; ``overshoot`` is a number.
     """
 
-    omega_n: float = Field(gt=0)
-    zeta: float | None = Field(None, gt=0)
+    omega_n: Value
+    zeta: Value | None = None
     overshoot: float | None = Field(None, gt=0, lt=1)
-    gain: float = 1.0
+    gain: Value = 1.0
 
     @model_validator(mode="after")
     def _one_damping(self) -> "SecondOrderForm":
+        _positive_if_number(self.omega_n, "omega_n")
+        _positive_if_number(self.zeta, "zeta")
         if (self.zeta is None) == (self.overshoot is None):
             raise ValueError("give exactly one of zeta or overshoot")
         return self
 
     @property
-    def damping(self) -> float:
+    def damping(self) -> float | str:
         """zeta, from the overshoot where that was given (eq. 24 of the stage paper)."""
         if self.zeta is not None:
             return self.zeta
@@ -173,9 +259,9 @@ class LTISpec(StrictModel):
     zpk: ZeroPoleGainForm | None = None
     corners: CornerForm | None = None
     second_order: SecondOrderForm | None = None
-    gain: float | Matrix | None = None
+    gain: Value | ValueMatrix | None = None
     disturbance_filter: DisturbanceFilterForm | None = None
-    factor: float = 1.0
+    factor: Value = 1.0
     source: str = ""
 
     @model_validator(mode="after")
@@ -185,3 +271,74 @@ class LTISpec(StrictModel):
             what = "none" if not given else " and ".join(given)
             raise ValueError(f"give exactly one of {', '.join(LTI_FORMS)} (got {what})")
         return self
+
+
+def form_entries(form: LTISpec) -> Iterator[tuple[str, Any]]:
+    """Every entry of the form that may be an expression, with its key path below the entry.
+
+    Parameters
+    ----------
+    form : LTISpec
+        A spec entry with one LTI form.
+
+    Yields
+    ------
+    key : str
+        Key path relative to the entry (``tf.num[0]``, ``ss.A[1][0]``, ``factor``).
+    value : float, complex or str
+        The entry (a str is an expression with names).
+    """
+    def matrix(prefix: str, rows) -> Iterator[tuple[str, Any]]:
+        for i, row in enumerate(rows):
+            for j, x in enumerate(row):
+                yield f"{prefix}[{i}][{j}]", x
+
+    if form.ss is not None:
+        for key in "ABCD":
+            yield from matrix(f"ss.{key}", getattr(form.ss, key))
+    elif form.tf is not None:
+        for key in ("num", "den"):
+            for i, x in enumerate(getattr(form.tf, key)):
+                yield f"tf.{key}[{i}]", x
+    elif form.zpk is not None:
+        for key in ("zeros", "poles"):
+            for i, x in enumerate(getattr(form.zpk, key)):
+                yield f"zpk.{key}[{i}]", x
+        yield "zpk.gain", form.zpk.gain
+    elif form.corners is not None:
+        yield "corners.gain", form.corners.gain
+        for key in ("zeros", "poles"):
+            for i, x in enumerate(getattr(form.corners, key)):
+                yield f"corners.{key}[{i}]", x
+    elif form.second_order is not None:
+        so = form.second_order
+        yield "second_order.omega_n", so.omega_n
+        if so.zeta is not None:
+            yield "second_order.zeta", so.zeta
+        yield "second_order.gain", so.gain
+    elif form.gain is not None:
+        if isinstance(form.gain, list):
+            yield from matrix("gain", form.gain)
+        else:
+            yield "gain", form.gain
+    yield "factor", form.factor
+
+
+def form_names(form: LTISpec) -> set[str]:
+    """The parameter names the form's expressions use.
+
+    Parameters
+    ----------
+    form : LTISpec
+        A spec entry with one LTI form.
+
+    Returns
+    -------
+    set of str
+        Every name in any of its expressions (empty for a form of numbers).
+    """
+    names: set[str] = set()
+    for _, value in form_entries(form):
+        if isinstance(value, str):
+            names |= parse_expression(value).names
+    return names

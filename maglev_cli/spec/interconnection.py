@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from maglev_cli.spec.base import StrictModel
 from maglev_cli.spec.names import Name
@@ -88,15 +88,55 @@ class InterconnectionSpec(StrictModel):
         return sums
 
 
+#: Dynamic uncertainty given by name: wired into the interconnection automatically (maglev_cli/model/dynamic_uncertainty.py).
+DYNAMIC_UNCERTAINTY_KINDS = ("input_multiplicative", "output_multiplicative", "additive",
+                             "inverse_input_multiplicative", "inverse_output_multiplicative")
+
+
 class UncertaintyBlockSpec(StrictModel):
     """One block of the structure: which exogenous signal(s) it drives (w) and which error(s) it sees (z).
 
     A list of names stacks the signals in order (a performance block over several errors).
+
+    The kinds of :data:`DYNAMIC_UNCERTAINTY_KINDS` name a standard form instead
+    (``{kind: input_multiplicative, weight: W_I, at: u}``): a full complex
+    block with weight ``weight`` at the block of ``system`` (default: the
+    plant), its channels added to the interconnection automatically; they
+    take no ``w`` or ``z``. ``at`` names the perturbed input signal of that
+    block (input forms, additive; needed when the block has several inputs)
+    or its output (output forms, optional).
     """
 
     name: Name
-    kind: Literal["complex_scalar", "complex_full", "real_scalar"]
-    w: str | list[str]
-    z: str | list[str]
+    kind: Literal["complex_scalar", "complex_full", "real_scalar", "input_multiplicative", "output_multiplicative",
+                  "additive", "inverse_input_multiplicative", "inverse_output_multiplicative"]
+    w: str | list[str] | None = None
+    z: str | list[str] | None = None
+    weight: str | None = None
+    at: str | None = None
+    system: str | None = None
     performance: bool = False
     source: str = ""
+
+    @model_validator(mode="after")
+    def _form(self) -> "UncertaintyBlockSpec":
+        if self.kind in DYNAMIC_UNCERTAINTY_KINDS:
+            given = [k for k in ("w", "z") if getattr(self, k) is not None]
+            if given:
+                raise ValueError(f"a {self.kind} block is wired automatically: remove {' and '.join(given)} "
+                                 "(give weight, and at for the perturbed signal)")
+            if self.weight is None:
+                raise ValueError(f"a {self.kind} block needs weight: the name of its weight in systems")
+            if self.performance:
+                raise ValueError(f"a {self.kind} block is model uncertainty, not performance: remove performance")
+            if self.at is not None and not SIGNAL_REF.match(self.at):
+                raise ValueError(f"at: {self.at!r} is not a signal reference")
+        else:
+            missing = [k for k in ("w", "z") if getattr(self, k) is None]
+            if missing:
+                raise ValueError(f"a {self.kind} block needs {' and '.join(missing)} (the exogenous input and the "
+                                 "error it connects)")
+            extra = [k for k in ("weight", "at", "system") if getattr(self, k) is not None]
+            if extra:
+                raise ValueError(f"{', '.join(extra)}: only for the named kinds ({', '.join(DYNAMIC_UNCERTAINTY_KINDS)})")
+        return self

@@ -1,0 +1,80 @@
+# One axis of an active magnetic bearing, written as a user would from the README (issue 15):
+# G = ki / (m s^2 - ks), rotor mass m, negative stiffness ks, current gain ki, SI units
+# (position in m, coil current in A, force in N). Not a paper spec: the numbers are a typical
+# small AMB's (unstable pole at sqrt(ks/m) = 447 rad/s).
+name: amb_axis
+description: >
+  One-axis AMB, m = 2 kg, ks = 4e5 N/m (+-10 %), ki = 50 N/A (+-10 %) as real scalar blocks;
+  amplifier and eddy-current dynamics as input-multiplicative uncertainty (weight W_I: 10 % at low
+  frequency, 100 % near 30000 rad/s, 200 % above); output sensitivity performance on the position
+  error (W_perf: 1 / S above 100 below 2 rad/s, bandwidth about 200 rad/s, peak |S| below 2).
+
+plant:
+  tf: {num: ["ki"], den: ["m", 0, "-ks"]}      # m x'' = ks x + ki i
+  parameters:
+    m: 2.0                                      # kg (known: weighed)
+    ks: {nominal: 4.0e+5, percent: 10}          # N/m, negative stiffness of the bias flux
+    ki: {nominal: 50.0, percent: 10}            # N/A, current gain
+  inputs: [i]
+  outputs: [x]
+
+systems:
+  W_I:                          # input-multiplicative weight (relative error of the applied current)
+    corners: {gain: 0.1, zeros: [2000.0], poles: [40000.0]}
+  W_perf:                       # on S: 100 at DC, crossing 1 near 200 rad/s, 0.5 at high frequency
+    corners: {gain: 100.0, zeros: [400.0], poles: [2.0]}
+  W_ls:                         # loop-shaping pre-compensator (design loopshape)
+    zpk: {gain: 5.0e+4, zeros: [-200.0], poles: [-1.0]}
+
+interconnection:
+  exogenous: [w_I, w_perf]
+  control: [u]
+  blocks:
+    - {system: plant, input: i, output: x}
+    - {system: W_I, input: u, output: z_I}      # Delta_I sees the commanded current
+    - {system: W_perf, input: v, output: z_perf}
+  sums:
+    i: [u, w_I]                 # i = (1 + W_I Delta_I) u
+    v: [x, w_perf]              # output disturbance / sensitivity channel (m)
+    e: [-v]
+  errors: [z_I, z_perf]
+  measurements: [e]
+
+uncertainty:                    # after the real blocks delta_ks, delta_ki of the parameters
+  - {name: Delta_I, kind: complex_scalar, w: w_I, z: z_I}
+  - {name: Delta_perf, kind: complex_scalar, w: w_perf, z: z_perf, performance: true}
+
+designs:
+  hinf:
+    method: hinf_riccati
+    description: H-infinity on the generalized plant as written (SI units, no hand scaling)
+    reduce: {method: balanced_truncation, order: 3}
+    discretize: {dt: 100.0e-6}
+  dk:
+    method: dk_iteration
+    description: D-K iteration without hand-picked initial_d
+    max_iterations: 6
+    d_order: auto
+    reduce: {method: balanced_residualization, mu_budget: 1.05}
+    discretize: {dt: 100.0e-6}
+  dgk:
+    method: dk_iteration
+    description: D-G-K (mixed-mu scalings D and G) without hand-picked initial_d
+    scalings: dg
+    max_iterations: 6
+    d_order: auto
+    reduce: {method: balanced_residualization, mu_budget: 1.05}
+    discretize: {dt: 100.0e-6}
+  loopshape:
+    method: loop_shaping
+    description: >
+      McFarlane-Glover 1-DOF loop shaping; W1 = 5e4 (s + 200) / (s + 1): |G W1| crosses 1 near
+      1000 rad/s (about twice the unstable pole), integral-like action below 1 rad/s
+    W1: W_ls
+    reduce: {method: balanced_truncation, order: 2}   # the shaped-plant part (3 states); W1 re-attached
+    discretize: {dt: 100.0e-6}
+
+analysis:
+  omega_min: 1.0e-1
+  omega_max: 1.0e+5
+  points_per_decade: 30
