@@ -271,6 +271,56 @@ def analyze(
     _guard(run)
 
 
+@app.command("mu")
+def mu_matrix(
+    spec: Optional[Path] = typer.Argument(None, help="A mu spec (YAML: matrix, blocks); or use --matrix/--blocks."),
+    matrix: Optional[Path] = typer.Option(None, "--matrix", help="Matrix file: .csv, .txt (entries like 1+2j) or .npy."),
+    blocks: Optional[str] = typer.Option(
+        None, "--blocks", help="Blocks of Delta in the order of M's rows: rN real scalar (N repeats), cN complex "
+                               "scalar, fRxC full block (R x C of Delta), e.g. 'r1,r1,c1,f2x2'."),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the result as JSON to this file."),
+) -> None:
+    """Bounds on mu of a constant matrix: upper and lower bound, gap, scalings and the destabilizing Delta."""
+
+    def run() -> None:
+        import json
+
+        from maglev_cli.pipeline.tools import format_mu, mu_command
+
+        r = mu_command(spec, matrix, blocks)
+        for line in format_mu(r):
+            typer.echo(line)
+        if json_out is not None:
+            json_out.write_text(json.dumps(r.to_json(), indent=1) + "\n", encoding="utf-8")
+            typer.echo(f"wrote {json_out}")
+
+    _guard(run)
+
+
+@app.command("reduce")
+def reduce_cmd(
+    source: Path = typer.Argument(..., help="A system spec (YAML: ss/tf/zpk...) or a design spec with references."),
+    order: Optional[int] = typer.Option(None, "--order", help="Target order (none: print the Hankel singular values)."),
+    method: Optional[str] = typer.Option(None, "--method", help="balanced (truncation), residualize or hankel."),
+    reference: Optional[str] = typer.Option(None, "--reference", help="The reference controller of a design spec."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the reduced system as a spec (ss form) here."),
+) -> None:
+    """Hankel singular values and reduction of a given system or reference controller."""
+
+    def run() -> None:
+        from maglev_cli.pipeline.tools import format_reduce, reduce_command, reduced_yaml
+
+        r = reduce_command(source, order, method, reference, _progress)
+        _end_progress()
+        for line in format_reduce(r):
+            typer.echo(line)
+        if out is not None:
+            out.write_text(reduced_yaml(r), encoding="utf-8")
+            typer.echo(f"wrote {out}")
+
+    _guard(run)
+
+
 @app.command()
 def report(result: Path = typer.Argument(..., help="Result file (.h5) written by 'maglev design'.")) -> None:
     """Rebuild the HTML report from the result file alone."""
