@@ -159,6 +159,77 @@ class MarginsResult:
 
 
 @dataclass(frozen=True)
+class PerturbationEntry:
+    """One uncertainty block's value in a worst-case perturbation (:mod:`maglev_cli.verification.worstcase`).
+
+    Attributes
+    ----------
+    block : str
+        The block's name.
+    kind : str
+        ``real_scalar``, ``complex_scalar`` or ``complex_full``.
+    value_real, value_imag : float
+        The scalar ``delta`` (normalized: the modelled set is ``|delta| <= 1``); for a full block the
+        largest singular value and 0.
+    gain : float
+        ``|delta|`` (scalar blocks) or ``sigma_max`` (full blocks), as a fraction of the modelled size.
+    parameter : str
+        The physical parameter of a real block ("" when unknown or not a real block).
+    parameter_value : float
+        The parameter's value at ``delta`` (nan when unknown).
+    percent_of_nominal : float
+        ``100 (value - nominal) / nominal`` (nan when unknown).
+    text : str
+        The entry in plain words, e.g. ``ks at +12 %`` or ``Delta_I with gain 0.8, phase 35 deg``.
+    """
+
+    block: str
+    kind: str
+    value_real: float
+    value_imag: float
+    gain: float
+    parameter: str = ""
+    parameter_value: float = float("nan")
+    percent_of_nominal: float = float("nan")
+    text: str = ""
+
+
+@dataclass(frozen=True)
+class WorstCaseResult:
+    """Worst-case analysis of one controller level: the robust stability margin and the worst-case gain.
+
+    ``margin_lower = 1 / max mu_RS upper`` is guaranteed (every perturbation up to that multiple of the
+    modelled uncertainty keeps the loop stable); ``margin_upper = 1 / max mu_RS lower`` is the size of a
+    destabilizing perturbation that was found (``destabilizing``, at ``destabilizing_omega``), as MATLAB's
+    ``robstab`` reports them. The worst-case gain of the performance channel over the modelled set
+    (``|delta| <= 1`` on every uncertainty block, as ``wcgain``) lies in ``[gain_lower, gain_upper]``:
+    the upper bound from a skewed-mu bisection on the grid, the lower bound the recomputed peak gain of
+    the closed loop with the perturbation ``worst`` (realized as real constants and stable all-pass
+    systems). ``inf`` where the set is not robustly stable; ``nan`` where not computed (see ``notes``).
+    """
+
+    level: str
+    margin_lower: float
+    margin_upper: float
+    destabilizing_omega: float
+    destabilizing: tuple[PerturbationEntry, ...] = ()
+    destabilizing_residual: float = float("nan")  # sigma_min(I - M Delta) / (1 + ||M Delta||) at that frequency
+    destabilizing_pole_distance: float = float("nan")  # |closest closed-loop pole - j omega| / max(1, omega)
+    nominal_gain: float = float("nan")
+    gain_lower: float = float("nan")
+    gain_upper: float = float("nan")
+    gain_omega: float = float("nan")  # frequency of the worst perturbation's peak gain (rad/s)
+    gain_upper_omega: float = float("nan")  # frequency where the upper bound is attained (rad/s)
+    worst: tuple[PerturbationEntry, ...] = ()
+    notes: tuple[str, ...] = ()
+
+    @property
+    def margin_percent(self) -> tuple[float, float]:
+        """The robust stability margin in percent of the modelled uncertainty: (guaranteed, at most)."""
+        return 100.0 * self.margin_lower, 100.0 * self.margin_upper
+
+
+@dataclass(frozen=True)
 class GeneralizedPlantRecord:
     """The generalized plant a run's mu analysis used, with its weights, as the result file stores it.
 
@@ -205,20 +276,27 @@ class DScalesRecord:
         ``(n_blocks, F)``: ``|D_j(j omega)|`` of the fitted stable minimum-phase scalings.
     orders : tuple of int
         The fitted order of each block.
+    g_fit : numpy.ndarray or None
+        D-G-K steps: ``(n_blocks, F)``, the G scalings realized by the fitted ``[p; q]`` systems
+        (0 on complex blocks); ``data`` is then the D data at that G. None for D-K steps.
+    g_orders : tuple of int
+        D-G-K steps: the states of each real block's ``[p; q]`` (0 on complex blocks).
     """
 
     omega: np.ndarray
     data: np.ndarray
     fit: np.ndarray
     orders: tuple[int, ...] = ()
+    g_fit: np.ndarray | None = None
+    g_orders: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
 class IterationResult:
     """One D-K iteration: the K step's controller and the analysis of its closed loop.
 
-    ``dscales`` holds the D scalings fitted for this K step (None at k = 1, where D = I, and for
-    constant or D-G-K steps).
+    ``dscales`` holds the D (and for D-G-K steps the G) scalings fitted for this K step (None at k = 1,
+    where D is constant, and for constant-D steps).
     """
 
     k: int
@@ -312,6 +390,7 @@ class DesignResult:
     controller_input_names: tuple[str, ...] = ()
     controller_output_names: tuple[str, ...] = ()
     margins: Mapping[str, MarginsResult] = field(default_factory=dict)  # by level (full, reduced)
+    worst_case: Mapping[str, WorstCaseResult] = field(default_factory=dict)  # by level (verification/worstcase.py)
     verdict: tuple[RequirementCheck, ...] = ()  # every requirement at every level (verification/requirements.py)
 
 

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from maglev_cli.errors import SpecError
+import control as ct
+
+from maglev_cli.errors import MaglevError, SpecError
 from maglev_cli.model.build import build_plant, build_systems, design_system_overrides, disturbance_filters
 from maglev_cli.model.interconnect import GeneralizedPlant
 from maglev_cli.model.lti import lti_system
+from maglev_cli.model.parametric import UncertainParameter
 from maglev_cli.model.plants import PlantModel
 from maglev_cli.pipeline.methods import METHODS, MethodInputs, synthesize, zeta_check
 from maglev_cli.pipeline.stages import (discretize_stage, reduce_loop_shaping_stage, reduce_stage, simulate_stage,
@@ -23,8 +26,11 @@ from maglev_cli.progress import Progress, quiet, timed
 from maglev_cli.results import DesignResult, ReferenceResult
 from maglev_cli.spec import AnalysisSpec, Spec
 from maglev_cli.studies import DesignContext, Study, applicable
+from maglev_cli.systems import lower_lft
 from maglev_cli.verification.margins import design_margins
-from maglev_cli.verification.robustness import verify_controller
+from maglev_cli.verification.robustness import closed_loop, loop_shaping_controller, verify_controller
+from maglev_cli.verification.sampled import discrete_generalized_plant, verify_discrete
+from maglev_cli.verification.worstcase import summary_line, worst_case_analysis
 from maglev_cli.verification.requirements import evaluate_requirements
 
 
@@ -123,6 +129,12 @@ def run_design(
             changes.update(reduced=red.controller, reduced_attrs=red.attrs)
             if red.verification is not None:
                 verification["reduced"] = red.verification
+            elif _shaped_with_mu(design, gp):
+                with timed("reduction_mu", times, progress, label=f"{name}: reduced controller's mu"):
+                    verification["reduced"] = verify_controller(
+                        gp, loop_shaping_controller(gp, plant.system, red.controller, result.two_dof), "reduced",
+                        **grid)
+                progress(f"  reduced: mu {verification['reduced'].mu_peak:.4f}")
     if design.discretize is not None:
         source = changes.get("reduced") if design.discretize.controller == "reduced" else None
         source = source if source is not None else K
@@ -134,6 +146,16 @@ def run_design(
                        discrete_attrs={**disc.attrs, "source": "reduced" if source is not K else "full"})
         if disc.verification is not None:
             verification["discrete"] = disc.verification
+        elif _shaped_with_mu(design, gp):  # the sampled-data check: ZOH generalized plant, the feedback part
+            with timed("discretization_mu", times, progress, label=f"{name}: sampled-data mu"):
+                vd = verify_discrete(gp, loop_shaping_controller(gp, plant.system, disc.controller, result.two_dof),
+                                     grid)
+            verification["discrete"] = vd
+            progress(f"  discrete: mu {vd.mu_peak:.4f} on the unit circle")
+            if vd.closed_loop_stable != disc.attrs.get("sampled_loop_stable"):
+                messages.append(
+                    f"sampled-data stability differs between the plant loop ({disc.attrs.get('sampled_loop_stable')}) "
+                    f"and the generalized plant loop ({vd.closed_loop_stable}); check the weights' discretization")
     if spec.simulation is not None:
         with timed("simulation", times, progress, label=f"{name}: simulation"):
             controllers = {"full": K, "reduced": changes.get("reduced"), "discrete": changes.get("discrete")}
@@ -151,10 +173,82 @@ def run_design(
                                         result.two_dof, plant.input_names, plant.output_names)
         result = replace(result, margins=margins, messages=tuple(result.messages) + tuple(notes))
         _margin_lines(margins, progress)
+    if result.verification and gp is not None and gp.structure is not None:
+        with timed("worst_case", times, progress, label=f"{name}: worst case"):
+            result = _worst_case_stage(spec, design, gp, plant, result, progress)
     names_in, names_out = controller_signal_names(gp, plant, result.two_dof)
     result = replace(result, stage_times=dict(times), controller_input_names=names_in,
                      controller_output_names=names_out)
     return replace(result, verdict=evaluate_requirements(spec, name, result, plant.system))
+
+
+def _shaped_with_mu(design, gp: GeneralizedPlant | None) -> bool:
+    """A loop-shaping design whose spec has an uncertainty structure (verified by mu like the rest)."""
+    return not METHODS[design.method].uses_interconnection and gp is not None and gp.structure is not None
+
+
+def parameter_ranges(spec: Spec, plant: PlantModel) -> dict[str, UncertainParameter]:
+    """The uncertain physical parameters by the name of their real block (``delta_<name>``).
+
+    Parameters
+    ----------
+    spec : Spec
+        The validated spec.
+    plant : PlantModel
+        The plant (its nominal parameter values).
+
+    Returns
+    -------
+    dict of str to UncertainParameter
+        Empty where the spec declares none (or a parameter's nominal value is unknown).
+    """
+    nominal = dict(plant.parameters or {})
+    nominal.update(getattr(spec.plant, "nominal_values", None) or {})
+    uncertain = getattr(spec.plant, "uncertain", None) or spec.plant.uncertain_parameters
+    out = {}
+    for pname, bounds in uncertain.items():
+        if pname not in nominal:
+            continue
+        try:
+            out[f"delta_{pname}"] = UncertainParameter(pname, float(nominal[pname]), **bounds.bounds())
+        except (MaglevError, TypeError, ValueError):
+            continue  # the model build has refused a bad range already; no plain-words value then
+    return out
+
+
+def _level_closed_loop(gp: GeneralizedPlant, design, plant: PlantModel, result: DesignResult,
+                       level: str) -> ct.StateSpace | None:
+    """``F_l(P, K)`` of one level (the sampled-data loop for the discrete controller)."""
+    K = {"full": result.controller, "reduced": result.reduced, "discrete": result.discrete}.get(level)
+    if K is None:
+        return None
+    if not METHODS[design.method].uses_interconnection:
+        K = loop_shaping_controller(gp, plant.system, K, result.two_dof)
+    if level == "discrete":
+        return lower_lft(discrete_generalized_plant(gp, float(K.dt)), K, gp.n_y, gp.n_u)
+    return closed_loop(gp, K)
+
+
+def _worst_case_stage(spec: Spec, design, gp: GeneralizedPlant, plant: PlantModel, result: DesignResult,
+                      progress: Progress) -> DesignResult:
+    """Worst-case analysis of every verified level; what cannot be computed becomes a message."""
+    ranges = parameter_ranges(spec, plant)
+    out, notes = {}, []
+    for level, v in result.verification.items():
+        if not v.closed_loop_stable:
+            continue
+        try:
+            M = _level_closed_loop(gp, design, plant, result, level)
+            if M is None:
+                continue
+            w = worst_case_analysis(M, gp.structure, gp.performance_blocks, v, ranges)
+        except MaglevError as exc:
+            notes.append(f"worst-case analysis ({level}) not computed: {exc}")
+            progress(f"  worst case ({level}): not computed: {exc}")
+            continue
+        out[level] = w
+        progress(f"  worst case ({level}): {summary_line(w)}")
+    return replace(result, worst_case=out, messages=tuple(result.messages) + tuple(notes))
 
 
 def _margin_lines(margins, progress: Progress) -> None:

@@ -32,7 +32,7 @@ from maglev_cli.synthesis.lmi.design import lmi_design, uncertainty_structure
 from maglev_cli.synthesis.loopshape import loop_shaping_1dof, loop_shaping_2dof
 from maglev_cli.synthesis.musyn.dk import dk_iteration
 from maglev_cli.systems import lower_lft
-from maglev_cli.verification.robustness import verify_controller
+from maglev_cli.verification.robustness import loop_shaping_controller, verify_controller
 
 
 @dataclass(frozen=True)
@@ -118,9 +118,7 @@ def _hinf_riccati(inp: MethodInputs) -> DesignResult:
 def _dk_iteration(inp: MethodInputs) -> DesignResult:
     design = inp.settings
     iterations, best, messages = dk_iteration(inp.gp, design, lambda K: _verify_full(inp, K), inp.progress)
-    chosen = iterations[best]
-    for m in messages:
-        inp.progress(f"  {m}")
+    chosen = iterations[best]  # dk_iteration printed each message once, when it happened
     inp.progress(iteration_table(iterations, best))
     attrs = {
         "best_iteration": best + 1,
@@ -173,8 +171,13 @@ def _loop_shaping(inp: MethodInputs) -> DesignResult:
         f"achieved {r.closed_loop_norm:.4f}, K order {r.controller.nstates}"
     )
     parts = ShapedLoop(r.plant, r.W1, r.W2, r.shaped_plant, r.shaped_controller, getattr(r, "reference_model", None))
+    verification = {}
+    if inp.gp is not None and inp.gp.structure is not None:
+        # verified like every other design when the spec has an uncertainty structure (the feedback part)
+        verification["full"] = _verify_full(inp, loop_shaping_controller(inp.gp, G, r.controller, two_dof))
+        inp.progress(f"  mu {verification['full'].mu_peak:.4f} (lower {verification['full'].mu_lower_peak:.4f})")
     return DesignResult(inp.name, design.method, r.gamma, r.controller, attrs=attrs, two_dof=two_dof,
-                        loop_shaping=parts)
+                        loop_shaping=parts, verification=verification)
 
 
 METHODS: dict[str, DesignMethod] = {m.name: m for m in (
@@ -182,8 +185,9 @@ METHODS: dict[str, DesignMethod] = {m.name: m for m in (
     DesignMethod("dk_iteration", _dk_iteration, uses_interconnection=True, verified_by_mu=True),
     DesignMethod("hinf_lmi", _lmi, uses_interconnection=True, verified_by_mu=True, lmi=True),
     DesignMethod("robust_lmi", _lmi, uses_interconnection=True, verified_by_mu=True, lmi=True),
-    DesignMethod("loop_shaping", _loop_shaping, uses_interconnection=False, verified_by_mu=False),
-    DesignMethod("loop_shaping_2dof", _loop_shaping, uses_interconnection=False, verified_by_mu=False),
+    # Loop shaping designs on the plant; with an uncertainty structure its feedback part is verified by mu too.
+    DesignMethod("loop_shaping", _loop_shaping, uses_interconnection=False, verified_by_mu=True),
+    DesignMethod("loop_shaping_2dof", _loop_shaping, uses_interconnection=False, verified_by_mu=True),
 )}
 """Every design method by its spec name."""
 

@@ -18,7 +18,8 @@ import numpy as np
 from maglev_cli.errors import AnalysisError
 from maglev_cli.model.interconnect import GeneralizedPlant
 from maglev_cli.results import VerificationResult
-from maglev_cli.systems import frequency_response, lower_lft, max_real_pole, sample_time, sigma_max
+from maglev_cli.systems import (abcd, frequency_response, lower_lft, max_real_pole, sample_time, sigma_max,
+                               state_space)
 from maglev_cli.uncertainty import BlockStructure
 from maglev_cli.mu.frequency import frequency_grid, refine_peaks
 from maglev_cli.mu.bounds import mu_bounds
@@ -41,6 +42,64 @@ def closed_loop(gp: GeneralizedPlant, K: ct.StateSpace) -> ct.StateSpace:
         The closed loop ``w -> z`` (uncertainty channels first).
     """
     return lower_lft(gp.system, K, gp.n_y, gp.n_u)
+
+
+def loop_shaping_controller(gp: GeneralizedPlant, plant: ct.StateSpace, K: ct.StateSpace,
+                            two_dof: bool = False) -> ct.StateSpace:
+    """A loop-shaping controller in the generalized plant's convention (``u = K_gp y_gp``), for mu.
+
+    Loop-shaping controllers are designed on the plant: one degree of freedom ``u = K (r - y)``, two
+    ``u = K [r; y]``. Only the feedback part acts on the uncertainty: ``u = -K y``, or the y columns of
+    the two-degree-of-freedom controller. The generalized plant measures either the plant output
+    (``P22 = G``) or its negative (``e = -y``, ``P22 = -G``); which one is read off ``P22`` itself.
+
+    Parameters
+    ----------
+    gp : GeneralizedPlant
+        The spec's generalized plant.
+    plant : control.StateSpace
+        The plant G the controller was designed on.
+    K : control.StateSpace
+        The loop-shaping controller (continuous or discrete).
+    two_dof : bool
+        K takes ``[r; y]``.
+
+    Returns
+    -------
+    control.StateSpace
+        ``K_gp`` with ``u = K_gp y_gp`` (same time domain as K).
+
+    Raises
+    ------
+    AnalysisError
+        When the generalized plant's control-to-measurement path is neither G nor -G, or the sizes differ.
+    """
+    n_y, n_u = plant.noutputs, plant.ninputs
+    if (gp.n_y, gp.n_u) != (n_y, n_u):
+        raise AnalysisError(
+            f"the generalized plant has {gp.n_u} controls and {gp.n_y} measurements, the plant {n_u} inputs and "
+            f"{n_y} outputs: a loop-shaping controller cannot be verified on it by mu")
+    A, B, C, D = abcd(gp.system)
+    P22 = state_space(A, B[:, gp.n_w:], C[gp.n_z:], D[gp.n_z:, gp.n_w:])
+    omega = np.logspace(-2, 4, 13) * (1 + 1e-3 * np.pi)  # off any round-number pole
+    Hp, Hg = frequency_response(P22, omega), frequency_response(plant, omega)
+    scale = np.max(np.abs(Hg), axis=(0, 1)) + 1e-300
+    if np.all(np.max(np.abs(Hp - Hg), axis=(0, 1)) <= 1e-6 * scale):
+        sign = 1.0
+    elif np.all(np.max(np.abs(Hp + Hg), axis=(0, 1)) <= 1e-6 * scale):
+        sign = -1.0
+    else:
+        raise AnalysisError(
+            "the generalized plant's path from the controls to the measurements is neither the plant nor its "
+            "negative, so a loop-shaping controller (designed on the plant) cannot be verified on it by mu: "
+            "make the interconnection measure the plant output y (or e = -y) without further dynamics")
+    Ak, Bk, Ck, Dk = abcd(K)
+    if two_dof:  # u = K_r r + K_y y: the feedback is u = K_y y
+        Bf, Df = Bk[:, -n_y:], Dk[:, -n_y:]
+    else:  # u = K (r - y): the feedback is u = -K y
+        Bf, Df = -Bk, -Dk
+    # y_gp = sign * y, so u = F y = (sign F) y_gp
+    return state_space(Ak, sign * Bf, Ck, sign * Df, sample_time(K))
 
 
 def _sub_structure(structure: BlockStructure, keep: tuple[int, ...]):
