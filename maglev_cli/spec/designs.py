@@ -83,6 +83,9 @@ class ReduceSpec(StrictModel):
     method: Literal["balanced_truncation", "balanced_residualization", "hankel_norm"]
     order: int | None = Field(None, ge=1)
     mu_budget: float | None = Field(None, gt=0)
+    # Loop-shaping designs only: "shaped" (default) reduces Ks / [K1 K2] and re-attaches the weights,
+    # "implemented" the whole controller that runs (closed-loop weighted, post/loopshape_reduction.py).
+    part: Literal["shaped", "implemented"] | None = None
 
     @model_validator(mode="after")
     def _one_target(self) -> "ReduceSpec":
@@ -132,6 +135,13 @@ class _DesignBase(StrictModel):
     reduce: ReduceSpec | None = None
     discretize: DiscretizeSpec | None = None
     requirements: RequirementsSpec | None = None  # overrides of the top-level requirements, key by key
+
+    @model_validator(mode="after")
+    def _reduce_part(self) -> "_DesignBase":
+        if self.reduce is not None and self.reduce.part is not None and self.family != "loop_shaping":
+            raise ValueError("reduce.part applies to loop-shaping designs only (other designs reduce their whole "
+                             "controller): remove it")
+        return self
 
 
 class _GammaSearch(_DesignBase):
