@@ -7,7 +7,8 @@ description: >
   Stage supported by four magnetic bearing modules (y, z and three rotations; six actuator channels,
   sensors combined into the five coordinates). One-degree-of-freedom McFarlane-Glover and
   two-degree-of-freedom Hoyle-Limebeer loop shaping with the weights of eq. (21) and of eqs. (25)-(26),
-  controllers reduced to 10 states (shaped-plant part) by balanced residualization.
+  the implemented controllers (weights and prefilter included) reduced to 10 states, as the paper's DSP
+  ran them, by closed-loop weighted balanced residualization.
 
 plant:
   model: maglev_stage          # maglev_cli/model/plants/stage.py: eqs. (14)-(20)
@@ -40,7 +41,7 @@ designs:
     description: one degree of freedom, W1 of eq. (21), W2 = I (section 4.1)
     W1: W1_eq21
     gamma_factor: 1.1
-    reduce: {method: balanced_residualization, order: 10}
+    reduce: {method: balanced_residualization, order: 10, part: implemented}
   tdf_eq21:
     method: loop_shaping_2dof
     description: two degrees of freedom, same W1 (section 4.2), reference model Mo
@@ -48,13 +49,13 @@ designs:
     Mo: Mo
     rho: 1.0
     gamma_factor: 1.1
-    reduce: {method: balanced_residualization, order: 10}
+    reduce: {method: balanced_residualization, order: 10, part: implemented}
   sdf_eq25:
     method: loop_shaping
     description: one degree of freedom with the final weight of eq. (25)
     W1: W1_eq25
     gamma_factor: 1.1
-    reduce: {method: balanced_residualization, order: 10}
+    reduce: {method: balanced_residualization, order: 10, part: implemented}
     discretize: {dt: 100.0e-6}   # ASSUMED: the paper gives no sample time; 100 us, the papers' DSP range (61-95 us)
   tdf_eq25:
     method: loop_shaping_2dof
@@ -63,19 +64,20 @@ designs:
     Mo: Mo
     rho: 1.0
     gamma_factor: 1.1
-    reduce: {method: balanced_residualization, order: 10}
+    reduce: {method: balanced_residualization, order: 10, part: implemented}
     discretize: {dt: 100.0e-6}   # ASSUMED, as sdf_eq25 (for maglev export)
   tdf_rho2:
     method: loop_shaping_2dof
     description: >
       eqs. (25)-(26) with rho = 2. The paper does not give its rho (the designer's weight on model
-      matching, section 2.2); with rho = 1 the reduced controller settles in 25.9 ms, with rho = 2 in
-      24 ms (sweep over rho: 1.25 -> 25.4 ms, 1.5 -> 24.9 ms, 3 -> 22.7 ms).
+      matching, section 2.2). The 10-state implemented controllers settle in 18.3 ms (rho = 1) and
+      16.4 ms (rho = 2), no overshoot; reducing only the shaped-plant part to 10 (16 states with W1)
+      settles in 25.9 ms at rho = 1 and 24 ms at rho = 2.
     W1: W1_eq25
     Mo: Mo
     rho: 2.0
     gamma_factor: 1.1
-    reduce: {method: balanced_residualization, order: 10}
+    reduce: {method: balanced_residualization, order: 10, part: implemented}
 
 # Fig. 8-11: a 10 um step in z. Outputs are K_s * q in volts, so 10 um is 0.2 V on output 1 (z).
 simulation:

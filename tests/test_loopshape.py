@@ -288,10 +288,43 @@ def test_stage_eq25_overshoot_target(stage_eq25):
     assert trunc["overshoot"] <= 0.20 and trunc["settling_time"] <= 0.025  # measured 16.3 %, 22.7 ms
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured 25.9 ms with rho = 1 (24.9 ms at rho = 1.5): target missed by ~1 ms")
-def test_stage_eq25_settling_target(stage_eq25):
-    """Issue target: settling (2 % band) <= 25 ms for the residualized 10-state 2-DOF controller."""
+def test_stage_eq25_shaped_part_reduction_misses_settling(stage_eq25):
+    """Why the implemented controller is reduced: the shaped-plant part residualized to 10 states, W1 re-attached,
+    gives a 16-state controller that settles in 25.9 ms (rho = 1), just outside the 25 ms of the paper."""
     G, _, r2 = stage_eq25
-    two = _z_step(G, reduce_loop_shaping(r2, "balanced_residualization", 10).controller, True)
-    assert two["settling_time"] <= 0.025
+    red = reduce_loop_shaping(r2, "balanced_residualization", 10)
+    assert red.controller.nstates == 16
+    assert _z_step(G, red.controller, True)["settling_time"] > 0.025
+
+
+def test_stage_eq25_implemented_controller_at_10_states(stage_eq25):
+    """Issue 16 item 6: the whole 2-DOF controller taking [r; y] (31 states, 30 minimal) reduced to 10 states by
+    closed-loop weighted residualization meets the step target (overshoot <= 20 %, settling <= 25 ms; measured
+    0 % and 18.3 ms); 9 states cannot (the loop is unstable: 5 near-integrators and 5 stabilizing states are
+    needed for five unstable coordinates), so 10 is the smallest order."""
+    G, _, r2 = stage_eq25
+    red = reduce_loop_shaping(r2, "balanced_residualization", 10, part="implemented")
+    K = red.controller
+    assert red.part == "implemented" and K.nstates == 10 and K.ninputs == 10 and K.noutputs == 6
+    assert red.closed_loop_max_real_pole < 0 and red.Wi is None
+    # residualization keeps K's DC gain, so eq. (13)'s exact DC tracking survives (checked by _z_step)
+    two = _z_step(G, K, True)
+    assert two["overshoot"] <= 0.20 and two["settling_time"] <= 0.025
+    # the weighted Hankel singular values have their gap after ten (0.59 -> 0.19), five per pair of coordinates
+    assert red.core.hsv[9] > 2.5 * red.core.hsv[10]
+    with pytest.raises(ReductionError, match="destabilizes"):
+        reduce_loop_shaping(r2, "balanced_residualization", 9, part="implemented")
+    # five near-integrators (W1's pole at -1e-4) are left, one per coordinate; the sixth, W1's state on the twist
+    # direction the plant cannot see (the full controller's slow hidden mode), is gone
+    slow = np.sort(np.abs(np.linalg.eigvals(np.asarray(K.A))))[:6]
+    assert np.all(slow[:5] < 2e-4) and slow[5] > 1.0
+
+
+def test_implemented_reduction_refusals(stage_eq25):
+    G, r1, _ = stage_eq25
+    with pytest.raises(ReductionError, match="no frequency-weighted form"):
+        reduce_loop_shaping(r1, "hankel_norm", 10, part="implemented")
+    with pytest.raises(ReductionError, match="unknown part"):
+        reduce_loop_shaping(r1, "balanced_residualization", 10, part="whole")
+    red = reduce_loop_shaping(r1, "balanced_residualization", 10, part="implemented")  # one DOF: u = K e
+    assert red.controller.nstates == 10 and _z_step(G, red.controller, False)["stable"]

@@ -50,7 +50,10 @@ def test_loop_shaping_designs_and_reduction(stage_run):
     assert tdf.two_dof and tdf.controller.ninputs == 10  # [r; y] for five outputs
     for d in (sdf, tdf):
         assert d.reduced is not None
-        assert d.reduced_attrs["core_order"] == 10  # the shaped-plant controller, as the paper reduces it
+        # the whole implemented controller (weights, prefilter) at the paper's 10 states (reduce.part: implemented)
+        assert d.reduced.nstates == 10 and d.reduced_attrs["part"] == "implemented"
+        assert d.reduced_attrs["closed_loop_max_real_pole"] < 0
+    assert tdf.reduced.ninputs == 10 and list(tdf.reduced.input_labels) == list(tdf.controller.input_labels)
 
 
 def test_z_step_responses(stage_run):
@@ -67,9 +70,14 @@ def test_z_step_responses(stage_run):
     assert tdf["full_nominal"].attrs["final_value"] == pytest.approx(0.2, rel=1e-6)
 
 
-def test_reduced_two_dof_meets_issue_targets(stage_run):
-    """Issue 6: reduced 2-DOF, 10 um z step: overshoot <= 20 %, settling <= 25 ms (with rho = 2, see the spec)."""
-    sim = {d.name: d for d in stage_run.designs}["tdf_rho2"].simulations["reduced_nominal"]
+@pytest.mark.parametrize("design", ["tdf_eq25", "tdf_rho2"])
+def test_reduced_two_dof_meets_issue_targets(stage_run, design):
+    """Issues 6 and 16: the 10-state implemented 2-DOF controller, 10 um z step: overshoot <= 20 %, settling <= 25 ms
+    (measured 0 % and 18.3 ms at rho = 1, 0 % and 16.4 ms at rho = 2)."""
+    d = {d.name: d for d in stage_run.designs}[design]
+    assert d.reduced.nstates <= 10
+    sim = d.simulations["reduced_nominal"]
+    assert sim.attrs["stable"]
     assert sim.attrs["overshoot"] <= 0.20
     assert sim.attrs["settling_time"] <= 0.025
 

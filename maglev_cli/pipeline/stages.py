@@ -124,8 +124,9 @@ def reduce_loop_shaping_stage(parts: ShapedLoop, rspec: ReduceSpec, progress: Pr
     ReductionStageResult
         The reduced controller with the weights re-attached, or the reason there is none.
     """
+    part = getattr(rspec, "part", None) or "shaped"
     try:
-        r = reduce_loop_shaping(parts, rspec.method, rspec.order)
+        r = reduce_loop_shaping(parts, rspec.method, rspec.order, part=part)
     except ReductionError as exc:
         msg = f"reduction ({rspec.method}, order {rspec.order}) failed ({exc}); keeping the full controller"
         progress(f"  warning: {msg}")
@@ -133,17 +134,24 @@ def reduce_loop_shaping_stage(parts: ShapedLoop, rspec: ReduceSpec, progress: Pr
     attrs = {
         "method": rspec.method,
         "order": int(r.controller.nstates),
-        "core_order": int(r.core.order),
+        "part": part,
         "hsv": np.asarray(r.core.hsv),
         "closed_loop_max_real_pole": float(r.closed_loop_max_real_pole),
     }
+    if part == "shaped":
+        attrs["core_order"] = int(r.core.order)
+    else:  # closed-loop weighted reduction of the implemented controller (hsv: the weighted values)
+        attrs["weighted_error_on_grid"] = float(r.core.error_on_grid)
+        attrs["closed_loop_error"] = float(r.closed_loop_error)
     if r.core.error_bound is not None:
         attrs["error_bound"] = float(r.core.error_bound)
     if r.Wi is not None:
         attrs["Wi"] = np.asarray(r.Wi)
     progress(
         f"  reduced the shaped-plant controller to {r.core.order} states ({rspec.method}); "
-        f"with the weights {r.controller.nstates} states"
+        f"with the weights {r.controller.nstates} states" if part == "shaped" else
+        f"  reduced the implemented controller to {r.controller.nstates} states ({rspec.method}, closed-loop "
+        f"weighted); closed-loop change {r.closed_loop_error:.3g} of its peak"
     )
     return ReductionStageResult(r.controller, None, attrs, ())
 
