@@ -116,27 +116,61 @@ def test_1dof_sign_convention_is_negative_feedback():
     assert np.linalg.eigvals(np.asarray(closed_loop_system(G, flipped).A)).real.max() > 0
 
 
-@pytest.mark.parametrize(
-    "kwargs, match",
-    [
-        ({"W1": ct.tf([2.0, 40.0], [1.0, 0.0])}, "from W1"),
-        ({"W2": ct.tf([1.0, 1.0], [1.0, 0.0])}, "from W2"),
-    ],
-)
-def test_imaginary_axis_weight_poles_are_refused(kwargs, match):
+def test_integrator_plant_1dof_central_controller_closed_form():
+    """G = 1/s (pole on the axis): X = Z = 1, gamma_min = sqrt(2); eq. (5) at gamma gives, with L = 2 - gamma^2,
+    the positive-feedback Kpos = (gamma^2 / L) / (s + 1 - gamma^2 / L), so our u = K e controller is
+    K = c / (s + 1 + c), c = gamma^2 / (gamma^2 - 2), and the loop s^2 + (1 + c) s + c has poles -1 and -c."""
+    G = ct.ss(ct.tf([1.0], [1.0, 0.0]))
+    r = loop_shaping_1dof(G, None, None, gamma_factor=1.1)
+    assert r.gamma_min == pytest.approx(math.sqrt(2.0), rel=1e-12)
+    c = r.gamma**2 / (r.gamma**2 - 2.0)
+    omega = np.logspace(-2, 3, 50)
+    expected = c / (1j * omega + 1.0 + c)
+    assert np.allclose(_fr(r.controller, omega)[:, 0, 0], expected, rtol=1e-9)
+    assert r.closed_loop_max_real_pole == pytest.approx(-1.0, rel=1e-9)
+    assert r.gamma_min <= r.closed_loop_norm <= r.gamma
+    assert _ncf_objective(r.shaped_plant, r.shaped_controller, omega).max() <= r.closed_loop_norm * (1 + 1e-6)
+
+
+def test_integrator_weight_textbook_example_9_3_design():
+    """S&P Example 9.3, W1 = (s + 2)/s kept as an integrator: gamma_min 2.34 (the book), the 1-DOF and 2-DOF loops
+    with the integrator are stable and track a step with zero steady-state error (the integrator in K: T(0) = 1
+    exactly, which a shifted pole would miss by a little)."""
+    G = ct.ss(ct.tf([200.0], [10.0, 1.0]) * ct.tf([1.0], [0.0025, 0.1, 1.0]))
+    W1 = ct.tf([1.0, 2.0], [1.0, 0.0])
+    r1 = loop_shaping_1dof(G, W1)
+    assert round(r1.gamma_min, 2) == 2.34
+    assert r1.closed_loop_max_real_pole < 0
+    assert np.min(np.abs(np.linalg.eigvals(np.asarray(r1.controller.A)))) < 1e-9  # K keeps W1's integrator
+    s1 = simulate_loop(G, r1.controller, reference=np.ones(1), t_final=10.0, n_points=2000)
+    assert s1.attrs["stable"] and s1.attrs["final_value"] == pytest.approx(1.0, abs=1e-9)
+    r2 = loop_shaping_2dof(G, W1, ct.tf([25.0], [1.0, 8.0, 25.0]), 1.0)
+    assert r2.closed_loop_max_real_pole < 0 and r2.closed_loop_norm <= r2.gamma * (1 + 1e-6)
+    s2 = simulate_loop(G, r2.controller, reference=np.ones(1), two_dof=True, t_final=10.0, n_points=2000)
+    assert s2.attrs["stable"] and s2.attrs["final_value"] == pytest.approx(1.0, abs=1e-9)
+    # a closed-loop reduction keeps the integrator whole (part shaped: W1 stays outside)
+    assert reduce_loop_shaping(r2, "balanced_residualization", 2).closed_loop_max_real_pole < 0
+    with pytest.raises(ReductionError, match="part 'shaped'"):
+        reduce_loop_shaping(r2, "balanced_residualization", 2, part="implemented")
+
+
+def test_integrator_weights_and_plants_are_accepted_on_both_sides():
     G = ct.ss(ct.tf([1.0], [1.0, 0.0, -4.0]))
-    with pytest.raises(SynthesisError, match=match):
-        loop_shaping_1dof(G, kwargs.get("W1"), kwargs.get("W2"))
-    with pytest.raises(SynthesisError, match=match):
-        loop_shaping_2dof(G, kwargs.get("W1"), MO, 1.0, W2=kwargs.get("W2"))
+    for W1, W2 in ((ct.tf([2.0, 40.0], [1.0, 0.0]), None), (None, ct.tf([1.0, 1.0], [1.0, 0.0]))):
+        assert loop_shaping_1dof(G, W1, W2).closed_loop_max_real_pole < 0
+        assert loop_shaping_2dof(G, W1, MO, 1.0, W2=W2).closed_loop_max_real_pole < 0
+    r = loop_shaping_2dof(ct.ss(ct.tf([1.0], [1.0, 1.0, 0.0])), 1.0, MO, 1.0)  # plant 1 / (s (s + 1))
+    assert r.closed_loop_max_real_pole < 0
 
 
-def test_imaginary_axis_plant_pole_and_hidden_unstable_mode_are_refused():
-    with pytest.raises(SynthesisError, match="from the plant G"):
-        loop_shaping_1dof(ct.ss(ct.tf([1.0], [1.0, 1.0, 0.0])), 1.0)
+def test_hidden_modes_are_refused():
     # a zero of W1 cancels the unstable plant pole at +1
     with pytest.raises(SynthesisError, match="hides the unstable mode"):
         shaped_plant(ct.ss(ct.tf([1.0], [1.0, -1.0])), ct.tf([1.0, -1.0], [1.0, 1.0]))
+    # an integrator of W1 on an input direction the plant does not see (two inputs acting the same way)
+    G2 = ct.ss(np.array([[0.0, 1.0], [4.0, 0.0]]), np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([[1.0, 0.0]]), 0)
+    with pytest.raises(SynthesisError, match="hides the marginal mode.*s \\+ 0.001"):
+        shaped_plant(G2, ct.tf([1.0, 1.0], [1.0, 0.0]))
     with pytest.raises(SynthesisError, match="gamma_factor"):
         loop_shaping_1dof(ct.ss(ct.tf([1.0], [1.0, -1.0])), 1.0, gamma_factor=1.0)
 

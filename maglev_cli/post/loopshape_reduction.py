@@ -224,8 +224,9 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
         raise ReductionError(f"requested order {order} must lie between 1 and the controller's {nk} states")
     if nk and np.max(poles_of(K).real) >= 0:
         raise ReductionError(
-            "the implemented controller has a pole in the closed right half plane, which closed-loop weighted "
-            "balancing cannot take: use reduce part 'shaped' (its unstable part is kept whole)"
+            f"the implemented controller has a pole at Re = {np.max(poles_of(K).real):.3g} (an integrator of a weight, "
+            "or an unstable controller), which closed-loop weighted balancing cannot take: use reduce part 'shaped' "
+            "(the weights stay outside, an unstable part is kept whole), or move the weight's pole to s = -1e-4"
         )
     Er, Ey = _input_maps(design)
     p, m = G.noutputs, G.ninputs

@@ -27,14 +27,19 @@ prefilter scaling ``Wi`` of eq. (13) makes the DC gain from r to the
 ``u = W1 [K1 Wi, K2 W2] [r; y]``, which is what
 ``simulate_loop(G, K, reference=..., two_dof=True)`` runs.
 
-Imaginary-axis poles. The Riccati equations have solutions for any
-stabilizable and detectable shaped plant, and :func:`ncf_gamma_min` accepts
-integrators (Skogestad & Postlethwaite's Example 9.3 uses W1 = (s + 2)/s).
-The designs refuse them (:func:`shaped_plant` names W1, W2 or the plant):
-eq. (13) needs a finite ``Gs(0)``, the final controller would carry a
-marginal mode that the reduction keeps whole and the H-infinity norm checks
-of later stages cannot evaluate, and the paper itself moves the integrator of
-W1 to ``s = -0.001`` (eq. 21).
+Imaginary-axis poles. The normalized-coprime-factor Riccati equations have
+stabilizing solutions for any stabilizable and detectable shaped plant, so
+integrators in the weights (Skogestad & Postlethwaite's Example 9.3 uses
+W1 = (s + 2)/s) and plants with poles on the imaginary axis (k/s) are
+accepted, in one and two degrees of freedom: ``gamma_min`` of G = 1/s is
+sqrt(2) (X = Z = 1). Only a *hidden* marginal or unstable mode is refused
+(a weight zero cancelling such a plant pole: no controller can stabilize it).
+The closed-loop checks keep the integrator: the loop of G and ``K = W1 Ks W2``
+(whose W1 part then has a pole at s = 0) must have every pole in the open left
+half plane, and eq. (13) takes its DC gain from that stable loop, so no finite
+``Gs(0)`` is needed. The other design methods keep refusing such weights (the
+H-infinity problem's P12/P21 then have imaginary-axis zeros) and suggest the
+shift the stage paper uses, s + 0.001 (eq. 21).
 
 Reduction (:func:`maglev_cli.post.loopshape_reduction.reduce_loop_shaping`, in
 ``post/``, after synthesis in the flow): the shaped-plant controller (``Ks``
@@ -193,10 +198,6 @@ def _as_ss(W, n: int, label: str) -> ct.StateSpace:
     return state_space(*abcd(W))
 
 
-def _on_axis(poles: np.ndarray) -> np.ndarray:
-    return poles[np.abs(poles.real) <= AXIS_TOL * np.maximum(1.0, np.abs(poles))]
-
-
 def _fmt(values) -> str:
     return ", ".join(f"{complex(v).real:.3g}{complex(v).imag:+.3g}j" for v in list(values)[:4])
 
@@ -241,9 +242,9 @@ def shaped_plant(G: ct.StateSpace, W1=None, W2=None) -> tuple[ct.StateSpace, ct.
     Raises
     ------
     SynthesisError
-        A weight or the plant has a pole on the imaginary axis (the message
-        names which), or the cascade hides an unstable or marginal mode (a
-        weight zero cancelling a plant pole).
+        The cascade hides an unstable or marginal mode (a weight zero cancelling
+        a plant pole, or a plant zero an unstable weight pole). Poles on the
+        imaginary axis themselves (integrators in W1, a plant k/s) are accepted.
     ModelError
         Dimensions that do not match, a discrete system.
     """
@@ -251,26 +252,18 @@ def shaped_plant(G: ct.StateSpace, W1=None, W2=None) -> tuple[ct.StateSpace, ct.
         raise ModelError("the plant G must be a continuous-time StateSpace")
     W1 = _as_ss(W1, G.ninputs, "W1")
     W2 = _as_ss(W2, G.noutputs, "W2")
-    for label, sys in (("W1", W1), ("W2", W2), ("the plant G", G)):
-        bad = _on_axis(np.linalg.eigvals(np.asarray(sys.A, float))) if sys.nstates else np.zeros(0)
-        if bad.size:
-            hint = (
-                "move the pole into the left half plane (the stage paper uses s + 0.001 for its integrator, eq. (21))"
-                if label != "the plant G"
-                else "no weight can remove it without a hidden mode; shift the plant model's pole off the axis"
-            )
-            raise SynthesisError(
-                f"the shaped plant W2 G W1 has a pole on the imaginary axis at {_fmt(bad)}, from {label}: {hint}"
-            )
     Gs = _balance(state_space(*abcd(ct.series(W1, G, W2))))
     A, B, C, _ = abcd(Gs)
     for lam in np.linalg.eigvals(A) if A.size else []:
         if lam.real >= -AXIS_TOL * max(1.0, abs(lam)) and (
             _uncontrollable(A, B, lam) or _uncontrollable(A.T, C.T, lam)
         ):
+            kind = "marginal" if abs(lam.real) <= AXIS_TOL * max(1.0, abs(lam)) else "unstable"
             raise SynthesisError(
-                f"the shaped plant W2 G W1 hides the unstable mode {_fmt([lam])} (a weight zero cancels an unstable "
-                "plant pole, or a plant zero an unstable weight pole): change W1 or W2 so that nothing unstable cancels"
+                f"the shaped plant W2 G W1 hides the {kind} mode {_fmt([lam])} (a weight zero cancels an unstable "
+                "plant pole, a plant zero an unstable weight pole, or a weight integrator sits on an input direction "
+                "the plant does not see, as the stage's over-actuated twist): change W1 or W2 so that nothing "
+                "unstable cancels (for an integrator: move its pole into the left half plane, e.g. s + 0.001, eq. (21))"
             )
     return _minimal(Gs), W1, W2
 
@@ -445,8 +438,8 @@ def loop_shaping_1dof(G: ct.StateSpace, W1=None, W2=None, *, gamma_factor: float
     Raises
     ------
     SynthesisError
-        Imaginary-axis poles in the shaped plant (message names W1, W2 or the plant), hidden unstable
-        modes, Riccati failure, or a controller that fails the closed-loop checks.
+        Hidden unstable or marginal modes in the shaped plant, Riccati failure, or a controller that fails
+        the closed-loop checks (the loop with the plant, integrators of the weights kept).
     """
     t0 = time.perf_counter()
     if not gamma_factor > 1.0:
@@ -557,7 +550,7 @@ def loop_shaping_2dof(
     Raises
     ------
     SynthesisError
-        Unstable (or marginal) reference model, imaginary-axis poles in the shaped plant, a failed
+        Unstable (or marginal) reference model, hidden unstable modes in the shaped plant, a failed
         H-infinity synthesis, a singular DC gain for eq. (13), or a final loop that is not stable.
     """
     t0 = time.perf_counter()
