@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench clean setup cc fuzz browser
+.PHONY: demo test test-fast bench clean setup cc fuzz browser keys
 
 setup: $(STAMP)
 
@@ -12,6 +12,10 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	@# Byte-compile the installed packages once: with PYTHONDONTWRITEBYTECODE set (as on some CI
+	@# machines) pip writes no .pyc and every run recompiles python-control, scipy and pydantic
+	@# from source (2-4 s of each start-up; a misspelt spec then takes 1.2 s instead of 0.3 s).
+	$(PY) -m compileall -q -j 0 $(VENV)/lib/python*/site-packages > /dev/null || true
 	touch $(STAMP)
 
 demo: $(STAMP)  ## design on the flexible-beam spec
@@ -34,6 +38,9 @@ test: $(STAMP) cc browser  ## whole suite, paper reproductions included
 
 test-fast: $(STAMP) cc browser  ## skip the slow paper reproductions
 	$(PY) -m pytest -q -m "not slow"
+
+keys: $(STAMP)  ## regenerate maglev_cli/spec/key_table.py after changing a spec model
+	$(PY) -m maglev_cli.spec.key_table_build
 
 fuzz: $(STAMP)  ## the spec fuzz suite with thousands of examples (make test runs 300)
 	MAGLEV_FUZZ_EXAMPLES=$${MAGLEV_FUZZ_EXAMPLES:-5000} $(PY) -m pytest -q tests/test_fuzz_specs.py --hypothesis-show-statistics

@@ -15,7 +15,7 @@ from typing import Callable, Optional
 import typer
 
 from maglev_cli.errors import MaglevError, SpecError
-from maglev_cli.spec import load_spec  # light (no numerics): bad specs are refused before the heavy imports
+from maglev_cli.spec.keys import quick_check_file  # no pydantic: a misspelt key is refused in ~0.2 s
 
 app = typer.Typer(
     add_completion=False,
@@ -172,6 +172,9 @@ def design(
     bad = []
     for s in specs:  # refuse bad specs before importing the numerical stack (under 1 s)
         try:
+            quick_check_file(s)  # unknown keys, before pydantic is imported (under 0.5 s)
+            from maglev_cli.spec.load import load_spec
+
             load_spec(s)
         except SpecError as exc:
             bad.append(f"error: {exc}" if len(specs) == 1 else f"error: {s}: {exc}")

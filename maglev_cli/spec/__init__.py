@@ -15,21 +15,91 @@ checks) and :mod:`~maglev_cli.spec.load` (:func:`parse_spec`, :func:`load_spec`,
 checks that need a built model live in :mod:`maglev_cli.model`.
 """
 
-from maglev_cli.spec.base import Matrix, StrictModel
-from maglev_cli.spec.designs import (DESIGN_SETTINGS, LMI_METHODS, LOOP_SHAPING_METHODS, MU_METHODS,
-                                     DesignSpec, DiscretizeSpec, DKIterationDesign, HinfLMIDesign,
-                                     HinfRiccatiDesign, LoopShaping2DofDesign, LoopShapingDesign, ReduceSpec,
-                                     RobustLMIDesign)
-from maglev_cli.spec.forms import (LTI_FORMS, CornerForm, DisturbanceFilterForm, LTISpec, SecondOrderForm,
-                                   StateSpaceForm, TransferFunctionForm, ZeroPoleGainForm, parse_complex)
-from maglev_cli.spec.interconnection import (SIGNAL_DECL, SIGNAL_REF, BlockConnection, InterconnectionSpec,
-                                             UncertaintyBlockSpec)
-from maglev_cli.spec.load import load_spec, parse_spec, spec_sha256
-from maglev_cli.spec.plant import PlantSpec, UncertainParameterSpec
-from maglev_cli.spec.root import Spec
-from maglev_cli.spec.requirements import RequirementsSpec, StepLimits, merge_requirements
-from maglev_cli.spec.sections import (AnalysisSpec, DisturbanceStudySpec, DriftSpec, NonlinearSpec,
-                                      ReferenceSpec, SimulationCaseSpec, SimulationSpec, SweepSpec)
+import importlib
+
+# The names below are imported on first use (PEP 562): :mod:`maglev_cli.spec.keys` and the YAML
+# loader then load without pydantic, so the CLI refuses an unknown key before the schema is imported.
+_WHERE = {
+    'Matrix': 'maglev_cli.spec.base',
+    'StrictModel': 'maglev_cli.spec.base',
+    'DESIGN_SETTINGS': 'maglev_cli.spec.designs',
+    'LMI_METHODS': 'maglev_cli.spec.designs',
+    'LOOP_SHAPING_METHODS': 'maglev_cli.spec.designs',
+    'MU_METHODS': 'maglev_cli.spec.designs',
+    'DesignSpec': 'maglev_cli.spec.designs',
+    'DiscretizeSpec': 'maglev_cli.spec.designs',
+    'DKIterationDesign': 'maglev_cli.spec.designs',
+    'HinfLMIDesign': 'maglev_cli.spec.designs',
+    'HinfRiccatiDesign': 'maglev_cli.spec.designs',
+    'LoopShaping2DofDesign': 'maglev_cli.spec.designs',
+    'LoopShapingDesign': 'maglev_cli.spec.designs',
+    'ReduceSpec': 'maglev_cli.spec.designs',
+    'RobustLMIDesign': 'maglev_cli.spec.designs',
+    'LTI_FORMS': 'maglev_cli.spec.forms',
+    'CornerForm': 'maglev_cli.spec.forms',
+    'DisturbanceFilterForm': 'maglev_cli.spec.forms',
+    'LTISpec': 'maglev_cli.spec.forms',
+    'SecondOrderForm': 'maglev_cli.spec.forms',
+    'StateSpaceForm': 'maglev_cli.spec.forms',
+    'TransferFunctionForm': 'maglev_cli.spec.forms',
+    'ZeroPoleGainForm': 'maglev_cli.spec.forms',
+    'parse_complex': 'maglev_cli.spec.forms',
+    'SIGNAL_DECL': 'maglev_cli.spec.interconnection',
+    'SIGNAL_REF': 'maglev_cli.spec.interconnection',
+    'BlockConnection': 'maglev_cli.spec.interconnection',
+    'InterconnectionSpec': 'maglev_cli.spec.interconnection',
+    'UncertaintyBlockSpec': 'maglev_cli.spec.interconnection',
+    'load_spec': 'maglev_cli.spec.load',
+    'parse_spec': 'maglev_cli.spec.load',
+    'spec_sha256': 'maglev_cli.spec.load',
+    'PlantSpec': 'maglev_cli.spec.plant',
+    'UncertainParameterSpec': 'maglev_cli.spec.plant',
+    'Spec': 'maglev_cli.spec.root',
+    'RequirementsSpec': 'maglev_cli.spec.requirements',
+    'StepLimits': 'maglev_cli.spec.requirements',
+    'merge_requirements': 'maglev_cli.spec.requirements',
+    'AnalysisSpec': 'maglev_cli.spec.sections',
+    'DisturbanceStudySpec': 'maglev_cli.spec.sections',
+    'DriftSpec': 'maglev_cli.spec.sections',
+    'NonlinearSpec': 'maglev_cli.spec.sections',
+    'ReferenceSpec': 'maglev_cli.spec.sections',
+    'SimulationCaseSpec': 'maglev_cli.spec.sections',
+    'SimulationSpec': 'maglev_cli.spec.sections',
+    'SweepSpec': 'maglev_cli.spec.sections',
+}
+
+
+def __getattr__(name: str):
+    """Import a public name of the spec package on first use.
+
+    Parameters
+    ----------
+    name : str
+        One of ``__all__``.
+
+    Returns
+    -------
+    object
+        The name's value from its module.
+    """
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    """The public names and the module's own.
+
+    Returns
+    -------
+    list of str
+        Sorted names.
+    """
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     # loading

@@ -18,6 +18,7 @@ from pydantic import ValidationError
 
 from maglev_cli.errors import SpecError
 from maglev_cli.spec.designs import DESIGN_SETTINGS
+from maglev_cli.spec.keys import UNKNOWN_KEY, key_text, unknown_key_error
 from maglev_cli.spec.limits import MAX_SPEC_BYTES
 from maglev_cli.spec.root import Spec
 from maglev_cli.spec.yaml_load import load_yaml
@@ -26,12 +27,6 @@ from maglev_cli.spec.yaml_load import load_yaml
 # design union (every method name) and the members of plain unions such as ``float | list[...]``
 # (tags that are not identifiers, like ``list[float]``, are told apart without this list).
 _TAGS = frozenset(DESIGN_SETTINGS) | {"float", "int", "str", "list", "dict", "bool"}
-
-
-def _key_text(key: Any) -> str:
-    """A key as it appears in a key path: as written, or quoted when it holds control characters or spaces."""
-    text = str(key)
-    return text if text and text.isprintable() and not any(c.isspace() for c in text) else repr(text)
 
 
 def _key_path(loc: tuple, data: Any) -> str:
@@ -48,13 +43,13 @@ def _key_path(loc: tuple, data: Any) -> str:
             parts.append(f"[{item}]")
             node = node[item]
         elif isinstance(node, dict) and item in node:
-            parts.append(("." if parts else "") + _key_text(item))
+            parts.append(("." if parts else "") + key_text(item))
             node = node[item]
         elif isinstance(node, dict) and (
             not parts or (isinstance(item, str) and item.isidentifier() and item not in _TAGS)
         ):
             # A missing or unknown key: part of the path, but nothing to walk into.
-            parts.append(("." if parts else "") + _key_text(item))
+            parts.append(("." if parts else "") + key_text(item))
             node = None
         # anything else is a union/discriminator tag
     return "".join(parts)
@@ -78,7 +73,7 @@ def _first_error(exc: ValidationError, data: Any) -> SpecError:
         if err["type"] == "missing":
             return "required key is missing"
         if err["type"] == "extra_forbidden":
-            return "unknown key (check the spelling; see README 'Spec format')"
+            return UNKNOWN_KEY
         return err["msg"].removeprefix("Value error, ")
 
     msg = " or ".join(dict.fromkeys(message(e) for e in same))
@@ -125,6 +120,9 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
     data = load_yaml(text, source)
     if not isinstance(data, dict):
         raise SpecError("", f"{source} must be a YAML mapping at the top level, got {type(data).__name__}")
+    unknown = unknown_key_error(data)  # the key table's walk: every unknown key, in document order
+    if unknown is not None:
+        raise unknown
     spec = _validate(data)
     _check_sweep_runs(spec, data)
     return spec

@@ -47,7 +47,7 @@ class Spec(StrictModel):
         if "plant" in self.systems:
             raise ValueError("systems: 'plant' is reserved for the plant")
         if not self.designs and not self.references:
-            raise ValueError("a spec needs at least one entry in designs or references")
+            raise ValueError("designs: a spec needs at least one entry in designs or references")
         needs = [k for k, d in self.designs.items() if d.method in MU_METHODS]
         if self.interconnection is None and (needs or self.references):
             who = f"design {needs[0]!r}" if needs else "references"
