@@ -7,7 +7,8 @@ Layout (the README's "HDF5 layout" is the authority)::
     /generalized_plant/weights/<name>/{A,B,C,D}
     /designs/<d>/margins/<level>/    loops (compound, one row per point and channel), simultaneous (compound,
                                      one row per point); attrs closed_loop_stable, closed_loop_max_real_pole
-    /designs/<d>/iterations/<k>/dscales/   omega, data (n_blocks x F), fit (n_blocks x F); attr orders
+    /designs/<d>/iterations/<k>/dscales/   omega, data (n_blocks x F), fit (n_blocks x F); attr orders;
+                                     D-G-K steps also g_fit (n_blocks x F, the realized G); attr g_orders
 
 With ``/generalized_plant`` and a stored controller, mu of ``F_l(P, K)`` can be recomputed from the file
 alone: ``M = P11 + P12 K (I - P22 K)^-1 P21`` (``u = K y``, y the last ``n_y`` outputs, u the last ``n_u``
@@ -190,6 +191,9 @@ def write_dscales(group: h5py.Group, d: DScalesRecord) -> None:
     group.create_dataset("data", data=d.data)
     group.create_dataset("fit", data=d.fit)
     group.attrs["orders"] = np.asarray(d.orders, dtype=np.int64)
+    if d.g_fit is not None:  # D-G-K steps: the realized G (data is then the D data at that G)
+        group.create_dataset("g_fit", data=d.g_fit)
+        group.attrs["g_orders"] = np.asarray(d.g_orders, dtype=np.int64)
 
 
 def read_dscales(group: h5py.Group | None) -> DScalesRecord | None:
@@ -206,6 +210,8 @@ def read_dscales(group: h5py.Group | None) -> DScalesRecord | None:
     """
     if group is None:
         return None
+    g_fit = np.atleast_2d(group["g_fit"][()]) if "g_fit" in group else None
     return DScalesRecord(np.asarray(group["omega"][()], dtype=float), np.atleast_2d(group["data"][()]),
-                         np.atleast_2d(group["fit"][()]), tuple(int(o) for o in np.atleast_1d(group.attrs["orders"])))
+                         np.atleast_2d(group["fit"][()]), tuple(int(o) for o in np.atleast_1d(group.attrs["orders"])),
+                         g_fit, tuple(int(o) for o in np.atleast_1d(group.attrs.get("g_orders", []))))
 

@@ -177,16 +177,19 @@ def _iterations_html(design, dpi, blocks=()) -> str:
                             "(dashed, a darker shade of the same colour) over frequency after each D-K iteration k; the dotted line is 1.",
                             f"mu per iteration of {design.name}"))
     names = tuple(blocks)
-    if design.scalings == "dg" and not any(it.dscales is not None for it in design.iterations):
-        parts.append("<p>D-G-K steps fit D and G together (synthesis/musyn/dgk.py); their scalings are not "
-                     "stored, so no D-scalings figure.</p>")
     png = fig.dscales_figure(design.iterations, names, f"{design.name}: D scalings per D-K iteration", dpi)
     if png:
         parts.append(figure(png, f"Design {design.name}: the D scalings each K step used (iteration k, fitted "
-                            "to the upper bound's scalings of iteration k - 1): the frequency-wise data "
+                            "to the upper bound's scalings of iteration k - 1; D-G-K steps: the D data at the "
+                            "realized G and level beta): the frequency-wise data "
                             "(dots, normalized by the last block's) and the magnitude of the fitted stable, "
                             "minimum-phase D(s) (line). Stored in iterations/<k>/dscales/.",
                             f"D scalings of {design.name}"))
+    png = fig.gscales_figure(design.iterations, names, f"{design.name}: G scalings per D-G-K step", dpi)
+    if png:
+        parts.append(figure(png, f"Design {design.name}: the G scalings of each D-G-K step on the real blocks, "
+                            "as realized by the fitted stable [p; q] systems (|p|^2 = 1/(1 + g^2), q = -j g p). "
+                            "Stored in iterations/<k>/dscales/g_fit.", f"G scalings of {design.name}"))
     return "".join(parts)
 
 def _gap_text(up, lo):

@@ -229,6 +229,56 @@ def dscales_figure(iterations: list, block_names, title: str, dpi: int) -> str |
     return render_png(fig, dpi)
 
 
+def gscales_figure(iterations: list, block_names, title: str, dpi: int) -> str | None:
+    """G scalings of each D-G-K step: the g realized by the fitted ``[p; q]`` systems, one panel per real block.
+
+    Parameters
+    ----------
+    iterations : list
+        Iteration records with ``dscales`` (those with ``dscales.g_fit`` are drawn).
+    block_names : sequence of str
+        Block names in block order.
+    title : str
+        Figure title.
+    dpi : int
+        Resolution.
+
+    Returns
+    -------
+    str or None
+        The PNG (base64), or None without any D-G-K step.
+    """
+    usable = [it for it in iterations if getattr(it, "dscales", None) is not None
+              and getattr(it.dscales, "g_fit", None) is not None]
+    if not usable:
+        return None
+    g_any = np.any([np.abs(it.dscales.g_fit) > 0 for it in usable], axis=(0, 2))
+    blocks = [j for j in range(usable[0].dscales.g_fit.shape[0]) if g_any[j]]
+    if not blocks:
+        return None
+    cols = min(len(blocks), 2)
+    rows = -(-len(blocks) // cols)
+    fig, axes = _new(width=4.6 * cols + 0.4, height=2.8 * rows + 0.4, rows=rows, cols=cols)
+    colors = _sequential_colors(len(usable))
+    for j, ax in zip(blocks, axes.ravel()):
+        for it, color in zip(usable, colors):
+            g = it.dscales.g_fit
+            order = it.dscales.g_orders[j] if j < len(it.dscales.g_orders) else "?"
+            x, y = thin(it.dscales.omega, g[j], n=400)
+            ax.semilogx(x, y, color=color, linewidth=1.4, label=f"k = {it.k}: [p; q] order {order}")
+        name = block_names[j] if j < len(block_names) else f"block {j + 1}"
+        ax.set_title(f"g for {name} (realized by the fit)", fontsize=9)
+        ax.set_ylabel("g")
+        ax.grid(True, which="major", alpha=0.3)
+        ax.legend(fontsize=7, loc="best", framealpha=0.8)
+    for ax in axes.ravel()[len(blocks):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("omega [rad/s]")
+    _suptitle(fig, title)
+    return render_png(fig, dpi)
+
+
 def _sequential_colors(n):
     from matplotlib import colormaps
     cmap = colormaps["viridis"]

@@ -70,7 +70,7 @@ from maglev_cli.synthesis.musyn.dscale import fit_dscalings, scaled_plant as d_s
 from maglev_cli.errors import MaglevError, SynthesisError
 from maglev_cli.synthesis.musyn.gscale import fit_gscaling, fit_gscaling_auto
 from maglev_cli.model.interconnect import GeneralizedPlant
-from maglev_cli.results import VerificationResult
+from maglev_cli.results import DScalesRecord, VerificationResult
 from maglev_cli.systems import abcd, frequency_response, lower_lft, sigma_max, state_space
 from maglev_cli.uncertainty import BlockStructure
 from maglev_cli.synthesis.hinf import hinf_synthesis
@@ -500,6 +500,21 @@ class DGKStep:
             f"{', '.join(err)} rad), D orders {list(self.d_orders)}; previous K on the fitted plant: "
             f"peak {np.max(self.sigma_fitted):.4f} (data {np.max(self.sigma):.4f})"
         )
+
+    def dscales_record(self) -> DScalesRecord:
+        """The scalings of this step as stored in ``iterations/<k>/dscales`` (as D-K's, with the realized G).
+
+        Returns
+        -------
+        DScalesRecord
+            D data (normalized by the last block's) and ``|D_j(j omega)|`` of the fits, the realized G.
+        """
+        data = np.asarray(self.d, dtype=float)
+        data = data / data[-1:]
+        fit = np.array([np.abs(frequency_response(dj, self.omega)).reshape(-1) for dj, _ in self.d_systems]
+                       + [np.ones_like(self.omega)])
+        return DScalesRecord(np.asarray(self.omega, dtype=float), data, fit, self.d_order,
+                             np.asarray(self.g, dtype=float), tuple(self.g_orders) + (0,))
 
 
 def refit_d(step: DGKStep, orders) -> DGKStep:

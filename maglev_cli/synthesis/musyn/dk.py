@@ -121,10 +121,11 @@ def dk_iteration(
             v_prev = iterations[-1].verification
             h, label = None, "D-K"
             if design.scalings == "dg":
-                h, d_order = _dgk_k_step(gp, design, iterations[-1].controller, v_prev, orders_arg, k,
+                h, d_order, dscales = _dgk_k_step(gp, design, iterations[-1].controller, v_prev, orders_arg, k,
                                          messages, progress)
                 label = "D-G-K" if h is not None else label
-        dscales = None
+        if k == 1 or h is None:  # a D-G-K step that succeeded keeps its scalings record
+            dscales = None
         if h is None:  # scalings "d", or the D-G-K step failed: the D-only step
             try:
                 P_k, d_order, dscales = d_step(v_prev, orders_arg)
@@ -240,7 +241,7 @@ def _constant_scaled_by(gp: GeneralizedPlant, d) -> ct.StateSpace:
 
 
 def _dgk_k_step(gp, design, K_prev, v_prev, orders, k, messages, progress):
-    """The D-G-K K step (synthesis/dgk.py); (None, ()) with the reason in messages when it fails."""
+    """The D-G-K K step (synthesis/dgk.py) with its scalings record; (None, (), None) with the reason in messages when it fails."""
     try:
         step = dgk_step(gp, K_prev, v_prev, orders)
         h, beta, beta_min, step, notes = dgk_k_step(step, margin=design.gamma_margin,
@@ -248,13 +249,13 @@ def _dgk_k_step(gp, design, K_prev, v_prev, orders, k, messages, progress):
     except (MaglevError, np.linalg.LinAlgError) as exc:  # a numerical failure of the step, not of the design
         messages.append(f"iteration {k}: D-G-K step failed ({exc}); used the D-only step")
         progress(f"  {messages[-1]}")
-        return None, ()
+        return None, (), None
     # gamma 1 at beta certifies mixed mu <= beta for the new controller (see synthesis/dgk.py): the
     # iteration's "gamma" is that level beta, the counterpart of the scaled gamma of a D-K step
     h = dataclasses.replace(h, gamma=beta)
     extra = f" ({'; '.join(notes)})" if notes else ""
     messages.append(f"iteration {k}: {step.summary()}; K step at beta {beta:.4f} (smallest {beta_min:.4f}){extra}")
-    return h, step.d_order
+    return h, step.d_order, step.dscales_record()
 
 
 def _next_gamma_cost(gp: GeneralizedPlant, design: DKIterationDesign):
