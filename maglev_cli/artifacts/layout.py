@@ -13,6 +13,7 @@ authority; this module spells it out for :mod:`.write` and :mod:`.read`::
         simulation/<case>/    t, y, u (sampled/{t,y,u}); attrs
         <study>/              arrays as datasets, scalars as attrs (disturbance)
         verdict/              entries (compound: requirement, level, case, metric, value, limit, passed, ...); attrs passed, n_failed
+        worst_case/<level>/   attrs margin_lower/upper, gain_lower/upper, ...; destabilizing, worst (artifacts/worstcase_io.py)
     /references/<r>/controller/{A,B,C,D}, discrete/{A,B,C,D}, verification/{full,discrete}/
     /sweeps/<s>/table, effects
 

@@ -24,6 +24,7 @@ from pydantic import ValidationError
 from maglev_cli.artifacts import layout as L
 from maglev_cli.artifacts.analysis_io import (DSCALES, GENERALIZED_PLANT, MARGINS, read_dscales,
                                               read_generalized_plant, read_margins)
+from maglev_cli.artifacts.worstcase_io import WORST_CASE, read_worst_case
 from maglev_cli.errors import MaglevError, ModelError, SpecError
 from maglev_cli.artifacts.validate import ResultFileError, validate_file
 from maglev_cli.results import DScalesRecord, GeneralizedPlantRecord
@@ -155,6 +156,7 @@ class DesignData:
     reference_discrete: StateSpaceData | None = None  # a reference's discretized controller (references/<r>/discrete)
     verdict: "VerdictData | None" = None  # designs/<d>/verdict (None in files written before verdicts)
     margins: dict = field(default_factory=dict)  # level -> MarginsResult (designs/<d>/margins; absent: empty)
+    worst_case: dict = field(default_factory=dict)  # level -> WorstCaseResult (designs/<d>/worst_case; absent: empty)
 
     @property
     def method(self) -> str | None:
@@ -414,11 +416,12 @@ def _read_design(group, name, kind) -> DesignData:
         except (ModelError, KeyError, ValueError, TypeError) as exc:
             problems.append(f"{L.VERDICT}: {exc}")
     margins = _optional(read_margins, _group(group, MARGINS), problems, MARGINS) or {}
+    worst_case = _optional(read_worst_case, _group(group, WORST_CASE), problems, WORST_CASE) or {}
     attrs = _attrs(group)
     scalings = attrs.get(L.SCALINGS) if kind == "design" and attrs.get(L.METHOD) == DK_METHOD else None
     return DesignData(name, kind, attrs, controllers, hsv, iterations, verification, simulations, problems,
                       studies, None if scalings is None else str(scalings), reference_discrete, verdict,
-                      margins)
+                      margins, worst_case)
 
 
 def _read_verdict(group) -> VerdictData:

@@ -23,6 +23,8 @@ from maglev_cli import __version__
 from maglev_cli.artifacts import layout as L
 from maglev_cli.artifacts.analysis_io import (DSCALES, GENERALIZED_PLANT, MARGINS, write_dscales,
                                               write_generalized_plant, write_margins)
+from maglev_cli.artifacts.worstcase_io import WORST_CASE, write_worst_case
+from maglev_cli.verification.worstcase import summary_line
 from maglev_cli.artifacts.outdir import umask_mode
 from maglev_cli.results import DesignResult, ReferenceResult, RunResult, SimulationResult, VerificationResult
 from maglev_cli.spec import spec_sha256
@@ -187,6 +189,8 @@ def _write_design(group: h5py.Group, d: DesignResult) -> None:
         _write_simulation(group.create_group(f"{L.SIMULATION}/{case}"), sim)
     for level, m in d.margins.items():
         write_margins(group.create_group(f"{MARGINS}/{level}"), m)
+    for level, w in getattr(d, "worst_case", {}).items():
+        write_worst_case(group.create_group(f"{WORST_CASE}/{level}"), w, summary_line(w))
     for study_name, values in d.studies.items():
         _write_study(group.create_group(study_name), values)
     if d.stage_times:

@@ -129,7 +129,7 @@ def run_design(
             changes.update(reduced=red.controller, reduced_attrs=red.attrs)
             if red.verification is not None:
                 verification["reduced"] = red.verification
-            elif _shaped_with_mu(design, gp):
+            elif _shaped_with_mu(design, gp, result):
                 with timed("reduction_mu", times, progress, label=f"{name}: reduced controller's mu"):
                     verification["reduced"] = verify_controller(
                         gp, loop_shaping_controller(gp, plant.system, red.controller, result.two_dof), "reduced",
@@ -146,7 +146,7 @@ def run_design(
                        discrete_attrs={**disc.attrs, "source": "reduced" if source is not K else "full"})
         if disc.verification is not None:
             verification["discrete"] = disc.verification
-        elif _shaped_with_mu(design, gp):  # the sampled-data check: ZOH generalized plant, the feedback part
+        elif _shaped_with_mu(design, gp, result):  # the sampled-data check: ZOH generalized plant, the feedback part
             with timed("discretization_mu", times, progress, label=f"{name}: sampled-data mu"):
                 vd = verify_discrete(gp, loop_shaping_controller(gp, plant.system, disc.controller, result.two_dof),
                                      grid)
@@ -182,9 +182,9 @@ def run_design(
     return replace(result, verdict=evaluate_requirements(spec, name, result, plant.system))
 
 
-def _shaped_with_mu(design, gp: GeneralizedPlant | None) -> bool:
-    """A loop-shaping design whose spec has an uncertainty structure (verified by mu like the rest)."""
-    return not METHODS[design.method].uses_interconnection and gp is not None and gp.structure is not None
+def _shaped_with_mu(design, gp: GeneralizedPlant | None, result: DesignResult) -> bool:
+    """A loop-shaping design verified by mu (the spec has an uncertainty structure that fits it)."""
+    return not METHODS[design.method].uses_interconnection and gp is not None and "full" in result.verification
 
 
 def parameter_ranges(spec: Spec, plant: PlantModel) -> dict[str, UncertainParameter]:

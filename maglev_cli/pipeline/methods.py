@@ -19,7 +19,7 @@ from typing import Callable, Mapping
 import control as ct
 import numpy as np
 
-from maglev_cli.errors import SpecError, SynthesisError
+from maglev_cli.errors import AnalysisError, SpecError, SynthesisError
 from maglev_cli.model.build import build_generalized_plant, disturbance_filters
 from maglev_cli.model.interconnect import GeneralizedPlant
 from maglev_cli.model.plants import PlantModel
@@ -171,13 +171,19 @@ def _loop_shaping(inp: MethodInputs) -> DesignResult:
         f"achieved {r.closed_loop_norm:.4f}, K order {r.controller.nstates}"
     )
     parts = ShapedLoop(r.plant, r.W1, r.W2, r.shaped_plant, r.shaped_controller, getattr(r, "reference_model", None))
-    verification = {}
+    verification, messages = {}, ()
     if inp.gp is not None and inp.gp.structure is not None:
         # verified like every other design when the spec has an uncertainty structure (the feedback part)
-        verification["full"] = _verify_full(inp, loop_shaping_controller(inp.gp, G, r.controller, two_dof))
-        inp.progress(f"  mu {verification['full'].mu_peak:.4f} (lower {verification['full'].mu_lower_peak:.4f})")
+        try:
+            K_gp = loop_shaping_controller(inp.gp, G, r.controller, two_dof)
+        except AnalysisError as exc:
+            messages = (f"no mu verification: {exc}",)
+            inp.progress(f"  warning: {messages[0]}")
+        else:
+            verification["full"] = _verify_full(inp, K_gp)
+            inp.progress(f"  mu {verification['full'].mu_peak:.4f} (lower {verification['full'].mu_lower_peak:.4f})")
     return DesignResult(inp.name, design.method, r.gamma, r.controller, attrs=attrs, two_dof=two_dof,
-                        loop_shaping=parts, verification=verification)
+                        loop_shaping=parts, verification=verification, messages=messages)
 
 
 METHODS: dict[str, DesignMethod] = {m.name: m for m in (

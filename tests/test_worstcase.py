@@ -1,0 +1,128 @@
+"""Worst-case analysis (verification/worstcase.py): margins from mu_RS, destabilizing perturbations, wcgain bounds.
+
+The expected numbers are computed in the tests themselves:
+
+- a first-order loop with one real parameter, ``x' = -(a0 + k + h delta) x + d``, ``y = x``: its
+  worst-case gain ``max_delta 1 / (a0 + k + h delta) = 1 / (a0 + k - h)`` (the corner delta = -1) and its
+  stability margin ``(a0 + k) / h`` (delta = -(a0 + k) / h puts the pole at 0) are closed forms; the
+  value found by sampling delta densely lies between the bounds;
+- a loop with one complex scalar block: mu_RS = |M11| exactly, and the worst-case gain over the unit disk
+  is ``max over omega and |delta| = 1 of |F_u(M(j omega), delta)|`` (maximum modulus), sampled densely.
+"""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+import pytest
+
+from maglev_cli.model.interconnect import GeneralizedPlant
+from maglev_cli.model.parametric import UncertainParameter
+from maglev_cli.systems import frequency_response, hinf_norm
+from maglev_cli.uncertainty import Block, BlockStructure
+from maglev_cli.verification.robustness import closed_loop, verify_controller
+from maglev_cli.verification.worstcase import (close_perturbation, realize_perturbation, summary_line,
+                                               worst_case_analysis)
+
+GRID = {"omega_min": 1e-3, "omega_max": 1e3, "points_per_decade": 30}
+
+
+def _real_parameter_loop(a0=1.0, h=2.0, k=2.0):
+    """x' = -a0 x - h w_d + w_p + u, z_d = z_p = y = x; a = a0 + h delta; u = -k y."""
+    P = ct.ss([[-a0]], [[-h, 1.0, 1.0]], [[1.0], [1.0], [1.0]], np.zeros((3, 3)))
+    st = BlockStructure.of([Block("delta_a", "real_scalar"), Block("perf", "complex_scalar")])
+    gp = GeneralizedPlant(P, 2, 1, 2, 1, ("w_d", "w_p", "u"), ("z_d", "z_p", "y"), st, (1,))
+    K = ct.ss([], [], [], [[-k]])
+    return gp, K
+
+
+def test_real_parameter_corner_worst_case_and_margin():
+    a0, h, k = 1.0, 2.0, 2.0
+    gp, K = _real_parameter_loop(a0, h, k)
+    v = verify_controller(gp, K, **GRID)
+    w = worst_case_analysis(closed_loop(gp, K), gp.structure, gp.performance_blocks, v,
+                            {"delta_a": UncertainParameter("a", a0, deviation=h)})
+    exact = 1.0 / (a0 + k - h)
+    sampled = max(1.0 / (a0 + k + h * d) for d in np.linspace(-1, 1, 2001))  # DC gain is the peak here
+    assert w.gain_lower <= sampled * (1 + 1e-9) <= w.gain_upper * (1 + 1e-9)
+    assert w.gain_lower == pytest.approx(exact, rel=1e-6)
+    assert w.gain_upper <= exact * 1.01  # the bisection's tolerance
+    assert w.nominal_gain == pytest.approx(1.0 / (a0 + k), rel=1e-3)
+    worst = w.worst[0]
+    assert worst.value_real == pytest.approx(-1.0) and worst.parameter == "a"
+    assert worst.parameter_value == pytest.approx(a0 - h)
+    # the margin: guaranteed 1 / mu_RS upper exactly; the destabilizing delta found at the closed form
+    assert w.margin_lower == 1.0 / float(np.max(v.rs_upper))
+    assert w.margin_lower == pytest.approx((a0 + k) / h, rel=1e-3)
+    assert w.margin_upper == pytest.approx((a0 + k) / h, rel=1e-5)
+    assert w.destabilizing[0].value_real == pytest.approx(-(a0 + k) / h, rel=1e-5)
+    assert w.destabilizing_residual < 1e-5 and w.destabilizing_pole_distance < 1e-5
+    assert "a at" in summary_line(w) and "destabilizes" in summary_line(w)
+
+
+def _complex_loop():
+    """G = 2 / (s + 1) with input multiplicative uncertainty W_I = 0.15 (s + 1) / (0.05 s + 1), sensitivity weight."""
+    G = ct.ss(ct.tf([2.0], [1.0, 1.0]))
+    WI = ct.ss(ct.tf([0.15, 0.15], [0.05, 1.0]))
+    Wp = ct.ss(ct.tf([0.5], [1.0, 0.1]))
+    # inputs [w_I, w_p, u], outputs [z_I, z_p, y]: u_p = u + w_I, v = G u_p + w_p, z_I = W_I u, z_p = W_p v, y = v
+    inter = ct.interconnect(
+        [ct.ss(G.A, G.B, G.C, G.D, inputs="u_p", outputs="yG", name="G"),
+         ct.ss(WI.A, WI.B, WI.C, WI.D, inputs="u", outputs="z_I", name="WI"),
+         ct.ss(Wp.A, Wp.B, Wp.C, Wp.D, inputs="v", outputs="z_p", name="Wp"),
+         ct.summing_junction(["u", "w_I"], "u_p", name="s1"),
+         ct.summing_junction(["yG", "w_p"], "v", name="s2")],
+        inputs=["w_I", "w_p", "u"], outputs=["z_I", "z_p", "v"])
+    P = ct.ss(inter.A, inter.B, inter.C, inter.D)
+    st = BlockStructure.of([Block("Delta_I", "complex_scalar"), Block("perf", "complex_scalar")])
+    gp = GeneralizedPlant(P, 2, 1, 2, 1, ("w_I", "w_p", "u"), ("z_I", "z_p", "y"), st, (1,))
+    K = ct.ss(ct.tf([-3.0, -3.0], [1.0, 0.01]))  # u = -3 (s + 1)/(s + 0.01) y
+    return gp, K
+
+
+def test_complex_block_bounds_bracket_sampling():
+    gp, K = _complex_loop()
+    v = verify_controller(gp, K, **GRID)
+    M = closed_loop(gp, K)
+    w = worst_case_analysis(M, gp.structure, gp.performance_blocks, v)
+    # independent: mu_RS of one complex scalar is |M11|; the gain's maximum over |delta| <= 1 is on |delta| = 1
+    omega = np.logspace(-3, 3, 3000)
+    H = frequency_response(M, omega)
+    assert w.margin_lower == pytest.approx(1.0 / np.abs(H[0, 0]).max(), rel=2e-3)
+    assert w.margin_lower == 1.0 / float(np.max(v.rs_upper))
+    theta = np.exp(1j * np.linspace(0, 2 * np.pi, 721))[:, None]
+    Fu = H[1, 1][None] + H[1, 0][None] * theta * H[0, 1][None] / (1 - H[0, 0][None] * theta)
+    sampled = float(np.abs(Fu).max())
+    assert w.gain_lower <= sampled * (1 + 1e-3)  # a lower bound (the sampling is nearly exact)
+    assert w.gain_lower >= sampled * (1 - 1e-2)  # and a tight one
+    assert sampled <= w.gain_upper * (1 + 1e-3)
+    assert w.gain_upper <= sampled * 1.02
+    # the worst perturbation is in the set, and the destabilizing one sits on the imaginary axis
+    assert all(e.gain <= 1 + 1e-9 for e in w.worst)
+    assert w.margin_upper == pytest.approx(w.margin_lower, rel=1e-3)
+    assert w.destabilizing_residual < 1e-6 and w.destabilizing_pole_distance < 1e-5
+
+
+def test_realized_perturbation_interpolates_with_its_norm():
+    st = BlockStructure.of([Block("r", "real_scalar"), Block("c", "complex_scalar", 2, 2),
+                            Block("f", "complex_full", 2, 3)])
+    rng = np.random.default_rng(3)
+    u, vv = rng.normal(size=2) + 1j * rng.normal(size=2), rng.normal(size=3) + 1j * rng.normal(size=3)
+    full = 0.7 * np.outer(u / np.linalg.norm(u), vv.conj() / np.linalg.norm(vv))
+    delta = st.assemble([np.array([[-0.4]]), (0.3 - 0.5j) * np.eye(2), full])
+    for dt in (None, 1e-3):
+        D = realize_perturbation(st, delta, 12.0, dt)
+        H = frequency_response(D, np.array([12.0]))[..., 0]
+        assert np.allclose(H, delta, atol=1e-9)
+        assert hinf_norm(D)[0] == pytest.approx(max(0.4, abs(0.3 - 0.5j), 0.7), rel=1e-6)
+
+
+def test_close_perturbation_matches_constant_lft():
+    gp, K = _real_parameter_loop()
+    M = closed_loop(gp, K)
+    st = BlockStructure.of([Block("delta_a", "real_scalar")])
+    cl = close_perturbation(M, np.array([0]), np.array([0]), np.array([1]), np.array([1]),
+                            realize_perturbation(st, np.array([[0.5]]), 1.0))
+    # a = 1 + 2 * 0.5 = 2, closed loop pole -(2 + 2) = -4, DC gain 1/4
+    assert np.allclose(np.linalg.eigvals(cl.A), [-4.0])
+    assert frequency_response(cl, np.array([0.0]))[0, 0, 0].real == pytest.approx(0.25)
