@@ -27,21 +27,20 @@ systems:
     zpk: {gain: 5.0e+4, zeros: [-200.0], poles: [-1.0]}
 
 interconnection:
-  exogenous: [w_I, w_perf]
+  exogenous: [w_perf]
   control: [u]
   blocks:
-    - {system: plant, input: i, output: x}
-    - {system: W_I, input: u, output: z_I}      # Delta_I sees the commanded current
+    - {system: plant, input: u, output: x}
     - {system: W_perf, input: v, output: z_perf}
   sums:
-    i: [u, w_I]                 # i = (1 + W_I Delta_I) u
     v: [x, w_perf]              # output disturbance / sensitivity channel (m)
     e: [-v]
-  errors: [z_I, z_perf]
+  errors: [z_perf]
   measurements: [e]
 
 uncertainty:                    # after the real blocks delta_ks, delta_ki of the parameters
-  - {name: Delta_I, kind: complex_scalar, w: w_I, z: z_I}
+  # G (1 + W_I Delta_I): wired automatically (exogenous w_Delta_I, error z_Delta_I = u)
+  - {name: Delta_I, kind: input_multiplicative, weight: W_I, at: u}
   - {name: Delta_perf, kind: complex_scalar, w: w_perf, z: z_perf, performance: true}
 
 designs:

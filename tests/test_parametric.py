@@ -256,3 +256,89 @@ def test_duplicate_and_clashing_names():
         parametric_lft(builder, [a, a])
     with pytest.raises(ModelError, match="both as fixed and as uncertain"):
         parametric_lft(builder, [a], fixed={"a": 1.0})
+
+
+# ----------------------------------------------------------------------------- LTI forms with uncertain parameters
+# (maglev_cli/model/lti.py: the spec's forms realized with + - * /). The reference at each point is
+# the form evaluated with numbers and realized by the numeric path (systems.transfer_function,
+# zero_pole_gain, corner_form: python-control / cascaded sections), or a closed form.
+
+_FORM_CASES = {
+    "tf": ({"tf": {"num": ["ki"], "den": ["m", 0, "-ks"]}},
+           {"m": {"nominal": 2.0, "percent": 10}, "ks": {"nominal": 4.0e5, "range": [3.5e5, 4.5e5]},
+            "ki": {"nominal": 50.0, "percent": 10}}),
+    "ss": ({"ss": {"A": [[0, 1], ["ks/m", "-c/m"]], "B": [[0], ["ki/m"]], "C": [[1, 0]], "D": [[0]]}},
+           {"m": {"nominal": 2.0, "percent": 10}, "ks": {"nominal": 4.0e5, "percent": 10},
+            "ki": {"nominal": 50.0, "deviation": 5.0}, "c": 30.0}),
+    "zpk": ({"zpk": {"gain": "k", "zeros": ["-a"], "poles": ["-b", "-1±2j", "-b*a"]}},
+            {"k": {"nominal": 3.0, "percent": 20}, "a": {"nominal": 5.0, "range": [4.0, 7.0]},
+             "b": {"nominal": 10.0, "percent": 30}}),
+    "corners": ({"corners": {"gain": "g", "zeros": ["wz"], "poles": ["wp", 1000.0]}, "factor": "g/2"},
+                {"g": {"nominal": 4.0, "percent": 10}, "wz": {"nominal": 20.0, "percent": 25},
+                 "wp": {"nominal": 2.0, "range": [1.0, 3.0]}}),
+    "second_order": ({"second_order": {"omega_n": "wn", "zeta": "z", "gain": "g^2"}},
+                     {"wn": {"nominal": 100.0, "percent": 10}, "z": {"nominal": 0.1, "range": [0.05, 0.2]},
+                      "g": 2.0}),
+    "gain": ({"gain": [["a", 0], [1, "a*b - 1"]]},
+             {"a": {"nominal": 2.0, "percent": 50}, "b": {"nominal": -1.0, "deviation": 0.5}}),
+}
+
+
+def _form_lft(case):
+    from maglev_cli.model.lti import parametric_system
+    from maglev_cli.spec.plant import PlantSpec
+
+    form, parameters = _FORM_CASES[case]
+    plant = PlantSpec.model_validate({**form, "parameters": parameters})
+    uncertain = {k: UncertainParameter(k, plant.nominal_values[k], **v.bounds()) for k, v in plant.uncertain.items()}
+    fixed = {k: v for k, v in plant.nominal_values.items() if k not in uncertain}
+    return plant, parametric_system(plant, "plant", uncertain, fixed), fixed
+
+
+@pytest.mark.parametrize("case", sorted(_FORM_CASES))
+def test_forms_lft_equals_the_form_rebuilt_at_corners_and_random_points(case):
+    from maglev_cli.model.lti import lti_system
+
+    plant, lft, fixed = _form_lft(case)
+    K = len(lft.parameters)
+    points = [2 * np.array(c, float) - 1 for c in np.ndindex(*(2,) * K)] + [RNG.uniform(-1, 1, K) for _ in range(6)]
+    for d in points:
+        values = {p.name: p.value(x) for p, x in zip(lft.parameters, d)}
+        got = frequency_response(lft.close(values), OMEGA)
+        ref = frequency_response(lti_system(plant, "plant", {**fixed, **values}), OMEGA)
+        err = np.abs(got - ref).max() / np.abs(ref).max()
+        assert err < 1e-9, (case, d, err)
+
+
+def test_amb_tf_lft_matches_the_closed_form_with_one_copy_each():
+    """ki / (m s^2 - ks): m, ks, ki each enter once (m x'' = ks x + ki i), so one repetition each."""
+    _, lft, _ = _form_lft("tf")
+    assert lft.repetitions == {"m": 1, "ks": 1, "ki": 1}
+    s = 1j * OMEGA
+    for d in [np.array(c, float) * 2 - 1 for c in np.ndindex(2, 2, 2)] + [RNG.uniform(-1, 1, 3) for _ in range(4)]:
+        v = {p.name: p.value(x) for p, x in zip(lft.parameters, d)}
+        expected = v["ki"] / (v["m"] * s**2 - v["ks"])
+        np.testing.assert_allclose(frequency_response(lft.close(v), OMEGA)[0, 0], expected, rtol=1e-9)
+
+
+def test_amb_axis_spec_plant_lft_matches_the_model_at_corners():
+    """specs/amb_axis.yaml: ks and ki uncertain (+-10 %) become delta_ks, delta_ki ahead of Delta_I, Delta_perf."""
+    from pathlib import Path
+
+    from maglev_cli.model.build import build_generalized_plant, build_plant
+    from maglev_cli.model.parametric import close_delta_channels
+    from maglev_cli.spec import load_spec
+
+    spec, _ = load_spec(Path(__file__).resolve().parents[1] / "specs" / "amb_axis.yaml")
+    plant = build_plant(spec)
+    assert [(b.name, b.n_w) for b in plant.real_blocks] == [("delta_ks", 1), ("delta_ki", 1)]
+    m = spec.plant.nominal_values["m"]
+    s = 1j * OMEGA
+    for dks, dki in [(-1, -1), (-1, 1), (1, -1), (1, 1), (0.3, -0.7)]:
+        ks, ki = 4.0e5 * (1 + 0.1 * dks), 50.0 * (1 + 0.1 * dki)   # the spec's nominal +- 10 %
+        closed = close_delta_channels(plant.interconnection_system, plant.real_blocks, [dks, dki])
+        np.testing.assert_allclose(frequency_response(closed, OMEGA)[0, 0], ki / (m * s**2 - ks), rtol=1e-9)
+    np.testing.assert_allclose(frequency_response(plant.system, OMEGA)[0, 0], 50.0 / (m * s**2 - 4.0e5), rtol=1e-9)
+    P = build_generalized_plant(spec, plant)
+    assert [b.name for b in P.structure.blocks] == ["delta_ks", "delta_ki", "Delta_I", "Delta_perf"]
+    assert [b.kind for b in P.structure.blocks] == ["real_scalar", "real_scalar", "complex_scalar", "complex_scalar"]

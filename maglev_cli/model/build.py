@@ -16,6 +16,7 @@ from typing import Mapping
 import control as ct
 
 from maglev_cli.errors import ModelError, SpecError
+from maglev_cli.model.dynamic_uncertainty import wire_dynamic_uncertainty
 from maglev_cli.model.interconnect import GeneralizedPlant, assemble
 from maglev_cli.model.lti import disturbance_filter, lti_system, parametric_system
 from maglev_cli.model.parametric import UncertainParameter
@@ -239,8 +240,6 @@ def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | Non
     overrides = design_system_overrides(spec, design_key, filter_update)
     systems = build_systems(spec, overrides, override_key=f"designs.{design_key}.systems")
     for i, b in enumerate(spec.uncertainty):
-        if b.w is None:
-            raise SpecError(f"uncertainty[{i}].kind", f"{b.kind!r} blocks are not wired yet; give w and z")
         if b.kind == "real_scalar":
             raise SpecError(
                 f"uncertainty[{i}].kind",
@@ -248,15 +247,16 @@ def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | Non
                 "plant.uncertain_parameters (or use a disturbance_filter system) and it is added to the structure "
                 "automatically",
             )
-    ic, unc = spec.interconnection, list(spec.uncertainty)
+    # Named dynamic uncertainty first, on the interconnection as written (dynamic_uncertainty.py).
+    systems["plant"] = plant.system
+    ic, unc, added = wire_dynamic_uncertainty(spec.interconnection, spec.uncertainty, systems)
     filters = disturbance_filters(spec, design_key, filter_update)
     for name in reversed([c.system for c in ic.blocks if c.system in filters]):
         f = filters[name]
         ic, unc = _with_lft_channels(ic, unc, name, [(f"delta_{name}", f.n_p)], f.n_channels, f.n_channels,
                                      f"systems.{name}")
     if plant.interconnection_system is None:
-        systems["plant"] = plant.system
-        return assemble(ic, systems, unc)
+        return _assemble(ic, systems, unc, added)
     systems["plant"] = plant.interconnection_system
     blocks = [(b.name, b.n_z) for b in plant.real_blocks]
     # A physical model names its inputs one signal each; an LTI-form plant may take one wide signal.
@@ -264,7 +264,20 @@ def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | Non
                                  len(plant.interconnection_outputs),
                                  "plant.uncertain_parameters" if spec.plant.model is not None else "plant.parameters",
                                  input_names=plant.interconnection_inputs if spec.plant.model is not None else None)
-    return assemble(ic, systems, unc)
+    return _assemble(ic, systems, unc, added)
+
+
+def _assemble(ic, systems, unc, added: Mapping[str, int]) -> GeneralizedPlant:
+    """:func:`assemble`, with errors in the wiring of a named dynamic uncertainty blamed on its spec entry."""
+    try:
+        return assemble(ic, systems, unc)
+    except SpecError as exc:
+        i = next((i for key, i in added.items() if exc.key_path == key or exc.key_path.startswith(key + ".")
+                  or exc.key_path.startswith(key + "[")), None)
+        if i is None:
+            raise
+        raise SpecError(f"uncertainty[{i}].weight", f"the weight does not fit the perturbed signal ({exc.problem})"
+                        ) from None
 
 
 def _with_lft_channels(ic, uncertainty, system: str, blocks, n_in: int, n_out: int, source: str,

@@ -29,7 +29,7 @@ import scipy.linalg
 
 from maglev_cli import systems
 from maglev_cli.errors import ModelError, SpecError
-from maglev_cli.model.parametric import ParametricLft, UncertainParameter, parametric_lft
+from maglev_cli.model.parametric import ParametricLft, UncertainParameter, UncertainScalar, parametric_lft
 from maglev_cli.model.plants import unbalance
 from maglev_cli.spec.expressions import ExpressionError, parse_expression
 from maglev_cli.spec.forms import LTI_FORMS, DisturbanceFilterForm, LTISpec, form_entries, form_names
@@ -400,6 +400,8 @@ def _matrices(form: LTISpec, key_path: str, values: Mapping[str, Any]) -> tuple[
     except ZeroDivisionError:
         raise SpecError(key_path, f"a corner frequency or leading coefficient is zero at {dict(values)}") from None
     except ModelError as exc:
+        if any(isinstance(v, UncertainScalar) for v in values.values()):
+            raise  # a range that makes a denominator zero: parametric_system names the parameter
         given = next(k for k in LTI_FORMS if getattr(form, k) is not None)
         raise SpecError(f"{key_path}.{given}", str(exc)) from None
     f = ev("factor", form.factor)
