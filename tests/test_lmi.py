@@ -5,6 +5,7 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 import pytest
+import scipy.linalg as sla
 
 from maglev_cli.errors import SynthesisError
 from maglev_cli.model.plants import unbalance
@@ -94,6 +95,118 @@ def test_bad_input_messages():
     D[-1, -1] = 1.0
     with pytest.raises(SynthesisError, match="D_yu = 0"):
         hinf_lmi(state_space(P.A, P.B, P.C, D), 1, 1)
+
+
+# ----------------------------------------------------------------------------- singular problems
+
+
+def _weighted_sensitivity_plant(p: float | None = None):
+    """min ||W1 S|| for G = (s - 1)/((s + 1)(s + 2)) (or (s - 1)/((s + 1)(s - p))), W1 = 1/(s + 0.1).
+
+    e = G u + w, z = W1 e, y = e: D12 = 0 (W1 strictly proper), a singular problem. Its infimum is known in
+    closed form (Zames and Francis 1983; Doyle, Francis and Tannenbaum, Feedback Control Theory, 1992, ch. 6):
+    S(1) = 1 at the RHP zero z0 = 1 (and S(p) = 0 at an RHP pole), so by the maximum modulus principle
+    ||W1 S|| >= |W1(z0)| |(z0 + p)/(z0 - p)|, and the one-point Nevanlinna-Pick problem attains it in the limit
+    of high-gain controllers (no controller attains it: the problem is singular).
+    """
+    den = [1.0, 3.0, 2.0] if p is None else np.polymul([1.0, 1.0], [1.0, -p])
+    G = ct.ss(ct.tf([1.0, -1.0], den))
+    W1 = ct.ss(ct.tf([1.0], [1.0, 0.1]))
+    P = ct.interconnect([ct.ss(G, inputs="u", outputs="g"), ct.ss(W1, inputs="e", outputs="z"),
+                         ct.summing_junction(["w", "g"], "e")], inputs=["w", "u"], outputs=["z", "e"])
+    exact = 1.0 / 1.1 * (1.0 if p is None else abs((1.0 + p) / (1.0 - p)))
+    return state_space(P.A, P.B, P.C, P.D), exact
+
+
+def _transposed(P):
+    return state_space(np.asarray(P.A).T, np.asarray(P.C).T, np.asarray(P.B).T, np.asarray(P.D).T)
+
+
+@pytest.mark.parametrize("pole", [None, 3.0])
+@pytest.mark.parametrize("dual", [False, True])
+def test_hinf_lmi_singular_weighted_sensitivity(pole, dual):
+    """D12 = 0 (and, transposed, D21 = 0): gamma_opt within 0.5 % of the closed-form infimum, never below it;
+    Riccati refuses the problem; the controller is verified (stable, AB13DD norm <= gamma)."""
+    P, exact = _weighted_sensitivity_plant(pole)
+    if dual:  # same optimum: ||F_l(P', K')|| = ||F_l(P, K)||
+        P = _transposed(P)
+    with pytest.raises(SynthesisError):
+        hinf_synthesis(P, 1, 1)
+    r = hinf_lmi(P, 1, 1)
+    assert exact * (1 - 1e-6) <= r.gamma_optimal <= exact * 1.005
+    cl = lower_lft(P, r.controller, 1, 1)
+    assert max_real_pole(cl) < 0
+    assert exact * (1 - 1e-6) <= hinf_norm(cl)[0] <= r.gamma * (1 + 1e-3)
+
+
+def test_hinf_lmi_rank_deficient_d12_mimo():
+    """Two decoupled channels, D12 = diag(1, 0): the additive-robustness problem (optimum 2a, Glover 1986) beside
+    the singular weighted sensitivity (optimum 1/1.1); the coupled optimum is the larger, 1/1.1 for a = 0.3."""
+    P1 = _additive_robustness_plant(0.3)
+    P2, exact = _weighted_sensitivity_plant()
+    (A1, B1, C1, D1), (A2, B2, C2, D2) = (tuple(np.asarray(m) for m in (Q.A, Q.B, Q.C, Q.D)) for Q in (P1, P2))
+    A = sla.block_diag(A1, A2)
+    B = np.hstack([sla.block_diag(B1[:, :1], B2[:, :1]), sla.block_diag(B1[:, 1:], B2[:, 1:])])  # [w1 w2 u1 u2]
+    C = np.vstack([sla.block_diag(C1[:1], C2[:1]), sla.block_diag(C1[1:], C2[1:])])  # [z1 z2 y1 y2]
+    D = np.zeros((4, 4))
+    D[:2, :2], D[:2, 2:] = np.diag([D1[0, 0], D2[0, 0]]), np.diag([D1[0, 1], D2[0, 1]])
+    D[2:, :2] = np.diag([D1[1, 0], D2[1, 0]])
+    assert np.linalg.matrix_rank(D[:2, 2:]) == 1
+    r = hinf_lmi(state_space(A, B, C, D), 2, 2)
+    assert exact * (1 - 1e-6) <= r.gamma_optimal <= exact * 1.005
+
+
+def test_hinf_lmi_badly_scaled_data():
+    """States scaled over 8 decades, u by 1e3 and y by 1e-3: the same optimum (scaling before the SDP), within
+    0.1 % of the Riccati bisection on the unscaled plant."""
+    P = _mixed_sensitivity_plant()
+    A, B, C, D = (np.asarray(m, float).copy() for m in (P.A, P.B, P.C, P.D))
+    T = np.diag(np.logspace(-4, 4, A.shape[0]))
+    Ti = np.linalg.inv(T)
+    B, C = Ti @ B, C @ T
+    B[:, -1] *= 1e3
+    D[:, -1] *= 1e3
+    C[-1] *= 1e-3
+    D[-1] *= 1e-3
+    ric = hinf_synthesis(P, 1, 1, gamma_tolerance=1e-6).gamma_optimal
+    r = hinf_lmi(state_space(Ti @ A @ T, B, C, D), 1, 1)
+    assert ric * (1 - 1e-4) <= r.gamma_optimal <= ric * 1.001
+
+
+NOMINAL_SINGULAR = """
+name: singular_lmi
+plant: {tf: {num: [1.0, -1.0], den: [1.0, 3.0, 2.0]}}
+systems:
+  W_p: {tf: {num: [1.0], den: [1.0, 0.1]}}
+interconnection:
+  exogenous: [w]
+  control: [u]
+  blocks:
+    - {system: plant, input: u, output: yg}
+    - {system: W_p, input: y, output: z_p}
+  sums: {y: [yg, w], e: [-y]}
+  errors: [z_p]
+  measurements: [e]
+uncertainty:
+  - {name: perf, kind: complex_full, w: w, z: z_p, performance: true}
+designs:
+  nominal: {method: hinf_lmi}
+"""
+
+
+def test_nominal_singular_hinf_lmi_design_from_a_spec():
+    """A nominal hinf_lmi design with only the performance block, on a singular plant: designed, no Riccati
+    comparison stored (the Riccati route refuses D12 = 0) and a message saying why."""
+    from maglev_cli.pipeline.run import run_spec
+    from maglev_cli.spec import parse_spec
+
+    _, exact = _weighted_sensitivity_plant()
+    run = run_spec(parse_spec(NOMINAL_SINGULAR), NOMINAL_SINGULAR)
+    (d,) = run.designs
+    assert exact * (1 - 1e-6) <= d.attrs["gamma_optimal"] <= exact * 1.005
+    assert "gamma_riccati" not in d.attrs
+    assert any("no Riccati comparison" in m for m in d.messages)
+    assert d.attrs["check_passed"] and d.verification["full"].closed_loop_stable
 
 
 # ----------------------------------------------------------------------------- robust (Theorem 2)

@@ -192,6 +192,8 @@ def robust_performance_check(
     """
     t0 = time.perf_counter()
     n_p = structure.n_w
+    if not structure.blocks:
+        return _nominal_check(M, gamma, mu, points_per_decade, tol, t0)
     if structure.n_z != n_p or M.ninputs <= n_p or M.noutputs <= structure.n_z:
         raise AnalysisError(f"closed loop is {M.noutputs}x{M.ninputs}; the structure needs {structure.n_z}x{n_p} "
                             "uncertainty channels first and a performance channel after them")
@@ -239,3 +241,21 @@ def robust_performance_check(
         gamma, deltas, norms, deltas[worst], float(norms[worst]), bool(stable.all()), omega, mu_u, mu_l,
         mu_up, mu_lp, mu_w, rs_up, passed, time.perf_counter() - t0,
     )
+
+
+def _nominal_check(M: ct.StateSpace, gamma: float, mu: bool, points_per_decade: int, tol: float,
+                   t0: float) -> RobustCheck:
+    """No uncertainty block: the grid is the one closed loop, mu of the performance block is sigma_max / gamma."""
+    stable = bool(max_real_pole(M) < 0)
+    norm = hinf_norm(M)[0] if stable else np.inf
+    omega = mu_u = mu_l = None
+    mu_up = mu_lp = mu_w = float("nan")
+    if mu:
+        rp = BlockStructure.of([Block("performance", "complex_full", M.ninputs, M.noutputs)])
+        omega = frequency_grid(M, points_per_decade=points_per_decade)
+        res = mu_bounds(frequency_response(M, omega) / gamma, rp, omega=omega)
+        mu_u, mu_l = res.upper, res.lower
+        mu_up, mu_lp, mu_w = res.peak_upper, res.peak_lower, res.peak_omega
+    passed = bool(stable and norm <= gamma * (1 + tol) and (not mu or mu_lp <= 1 + tol))
+    return RobustCheck(gamma, np.zeros((1, 0)), np.array([norm]), np.zeros(0), float(norm), stable, omega, mu_u,
+                       mu_l, mu_up, mu_lp, mu_w, 0.0, passed, time.perf_counter() - t0)

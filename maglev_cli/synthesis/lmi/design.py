@@ -28,7 +28,7 @@ from maglev_cli.synthesis.lmi.check import RobustCheck, robust_performance_check
 from maglev_cli.synthesis.lmi.robust import hinf_lmi, robust_lmi_synthesis
 
 
-def uncertainty_structure(name: str, gp: GeneralizedPlant) -> BlockStructure:
+def uncertainty_structure(name: str, gp: GeneralizedPlant, allow_empty: bool = False) -> BlockStructure:
     """The blocks of Delta without the performance block (which must be the last one).
 
     LMI designs measure performance by the H-infinity norm ``w -> z`` of the
@@ -40,7 +40,10 @@ def uncertainty_structure(name: str, gp: GeneralizedPlant) -> BlockStructure:
     name : str
         Design name, for messages.
     gp : GeneralizedPlant
-        The generalized plant with its block structure.
+        The generalized plant with its block structure (or none: no uncertainty).
+    allow_empty : bool
+        Return an empty structure when there is no uncertainty block (the nominal
+        ``hinf_lmi`` design) instead of raising.
 
     Returns
     -------
@@ -50,14 +53,20 @@ def uncertainty_structure(name: str, gp: GeneralizedPlant) -> BlockStructure:
     Raises
     ------
     SynthesisError
-        If the performance block is not the only, last one, or no other block is left.
+        If the performance block is not the only, last one, or no other block is left
+        (and ``allow_empty`` is False).
     """
+    if gp.structure is None:
+        if allow_empty:
+            return BlockStructure.of([])
+        raise SynthesisError(f"design {name!r}: no uncertainty structure (add a disturbance_filter system to the "
+                             "interconnection)")
     blocks = gp.structure.blocks
     perf = tuple(gp.performance_blocks)
     if len(perf) > 1 or (perf and perf[0] != len(blocks) - 1):
         raise SynthesisError(f"design {name!r}: LMI designs take one performance block, the last in 'uncertainty'")
     unc = blocks[:-1] if perf else blocks
-    if not unc:
+    if not unc and not allow_empty:
         raise SynthesisError(f"design {name!r}: no uncertainty block besides the performance block (add a "
                              "disturbance_filter system to the interconnection)")
     return BlockStructure.of(list(unc))
@@ -141,20 +150,31 @@ def lmi_design(
     SynthesisError
         Without an uncertainty structure, or when the synthesis fails.
     """
-    if gp.structure is None:
+    nominal = isinstance(design, HinfLMIDesign)
+    if gp.structure is None and not nominal:
         raise SynthesisError(f"design {name!r}: {design.method} needs the uncertainty structure of a disturbance "
                              "filter (a disturbance_filter system in the interconnection)")
-    structure = uncertainty_structure(name, gp)
+    structure = uncertainty_structure(name, gp, allow_empty=nominal)
     opts = design.solver_options or None
     attrs: dict[str, object] = {}
-    if isinstance(design, HinfLMIDesign):
+    notes: list[str] = []
+    if nominal:
         Pn = _nominal_plant(gp, structure)
         r = hinf_lmi(Pn, gp.n_y, gp.n_u, gamma_margin=design.gamma_margin, solver_options=opts,
                      absorb_weight=design.absorb_weight)
-        # The same plant by Riccati equations (issue target: the LMI optimum within 2 %).
-        ric = hinf_synthesis(Pn, gp.n_y, gp.n_u, check=False).gamma_optimal
-        attrs.update(gamma_riccati=float(ric), lmi_vs_riccati=float(r.gamma_optimal / ric - 1.0))
-        progress(f"  LMI gamma_opt {r.gamma_optimal:.5g} (Riccati {ric:.5g}, {attrs['lmi_vs_riccati']:+.3%}), "
+        # The same plant by Riccati equations (issue target: the LMI optimum within 2 %), when the Riccati route
+        # applies: singular problems (rank-deficient D12 or D21) have none, and the LMI design stands alone.
+        try:
+            ric = hinf_synthesis(Pn, gp.n_y, gp.n_u, check=False).gamma_optimal
+        except SynthesisError as exc:
+            ric = None
+            notes.append(f"no Riccati comparison: {exc}")
+        if ric is not None:
+            attrs.update(gamma_riccati=float(ric), lmi_vs_riccati=float(r.gamma_optimal / ric - 1.0))
+            versus = f"Riccati {ric:.5g}, {attrs['lmi_vs_riccati']:+.3%}"
+        else:
+            versus = "no Riccati optimum"
+        progress(f"  LMI gamma_opt {r.gamma_optimal:.5g} ({versus}), "
                  f"solves {', '.join(f'{t:.1f}' for t in r.solve_times_s)} s")
         M = lower_lft(gp.system, r.controller, gp.n_y, gp.n_u)
         check = robust_performance_check(M, structure, r.gamma, n_grid=design.check_grid)
@@ -171,7 +191,7 @@ def lmi_design(
         gamma_optimal=float(r.gamma_optimal),
         closed_loop_norm=float(r.closed_loop_norm),  # at delta = 0
         worst_grid_norm=float(check.worst_norm),  # constant delta on the grid
-        worst_grid_delta=float(np.max(np.abs(check.worst_delta))),
+        worst_grid_delta=float(np.max(np.abs(check.worst_delta), initial=0.0)),
         check_passed=bool(check.passed),
         rp_mu_upper=float(check.mu_upper_peak),
         rp_mu_lower=float(check.mu_lower_peak),
@@ -189,7 +209,7 @@ def lmi_design(
     )
     verification = {"full": verification_from_check(gp, structure, r.controller, check)}
     return DesignResult(name, design.method, r.gamma, r.controller, attrs=attrs, verification=verification,
-                        messages=tuple(r.notes))
+                        messages=tuple(r.notes) + tuple(notes))
 
 
 def _multiplier_kwargs(design: RobustLMIDesign) -> dict:

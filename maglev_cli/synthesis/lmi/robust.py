@@ -29,6 +29,7 @@ returned.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -39,7 +40,7 @@ import cvxpy as cp
 import numpy as np
 
 from maglev_cli.errors import SynthesisError
-from maglev_cli.systems import hinf_norm, lower_lft, max_real_pole
+from maglev_cli.systems import abcd, hinf_norm, lower_lft, max_real_pole, state_space
 from maglev_cli.uncertainty import BlockStructure
 from maglev_cli.synthesis.lmi import core as lmi_core
 from maglev_cli.synthesis.lmi import dynamic as lmi_dynamic
@@ -373,6 +374,20 @@ def hinf_lmi(
         solution, an unstable closed loop, or a recomputed norm above gamma.
     """
     t0 = time.perf_counter()
+    notes: list[str] = []
+    if _dual_is_better(P, n_y, n_u):
+        # ||F_l(P, K)|| = ||F_l(P', K')||: the transposed problem has the same optimum, and its D12 is our D21.
+        # The LMIs with a rank-deficient D21 stop farther above a singular optimum than those with a
+        # rank-deficient D12 (weighted sensitivity of tests/test_lmi.py: 16 % against 0.1 %), so a problem
+        # singular in D21 only is solved transposed and the controller transposed back.
+        dual = hinf_lmi(_transpose(P), n_u, n_y, gamma_margin=gamma_margin, eps=eps, solver_options=solver_options,
+                        norm_tolerance=norm_tolerance, absorb_weight=absorb_weight)
+        K = _transpose(dual.controller)
+        cl = lower_lft(P, K, n_y, n_u)
+        norm, worst_pole = _verify_closed_loop(cl, dual.gamma, norm_tolerance, "H-infinity LMI synthesis")
+        notes = list(dual.notes) + ["D21 rank-deficient, D12 of full column rank: solved for the transposed plant"]
+        return dataclasses.replace(dual, controller=K, closed_loop_norm=norm, closed_loop_max_real_pole=worst_pole,
+                                   time_s=time.perf_counter() - t0, notes=tuple(notes))
     absorbed = absorb_control_weight(P, 0, n_y, n_u) if absorb_weight else None
     sp = prepare(absorbed.plant if absorbed else P, 0, n_y, n_u)
     d = _synthesize(sp, gamma_margin=gamma_margin, eps=eps, solver_options=solver_options,
@@ -384,6 +399,23 @@ def hinf_lmi(
     norm, worst_pole = _verify_closed_loop(cl, d.gamma, norm_tolerance, "H-infinity LMI synthesis")
     return LMIResult(K, d.gamma, d.gamma_opt, norm, worst_pole, d.worst, d.solver, d.times,
                      time.perf_counter() - t0, conditioning=d.conditioning, notes=sp.notes)
+
+
+def _transpose(G: ct.StateSpace) -> ct.StateSpace:
+    A, B, C, D = abcd(G)
+    return state_space(A.T, C.T, B.T, D.T)
+
+
+def _dual_is_better(P: ct.StateSpace, n_y: int, n_u: int) -> bool:
+    """Whether D21 is rank-deficient while D12 has full column rank (then the transposed problem is regular in D21)."""
+    _, _, _, D = abcd(P)
+    n_w, n_z = P.ninputs - n_u, P.noutputs - n_y
+    D12, D21 = D[:n_z, n_w:], D[n_z:, :n_w]
+
+    def full(M: np.ndarray, r: int) -> bool:
+        return M.size > 0 and np.linalg.matrix_rank(M, 1e-9 * max(1.0, float(np.abs(M).max()))) == r
+
+    return not full(D21, n_y) and full(D12, n_u)
 
 
 def _verify_closed_loop(cl: ct.StateSpace, gamma: float, tol: float, what: str) -> tuple[float, float]:

@@ -169,6 +169,11 @@ def filter_states(A: np.ndarray, Cq: np.ndarray, tol: float) -> np.ndarray:
     return np.flatnonzero(inside)
 
 
+# Relative sizes of the regularizing channels of a singular problem's reference point (:func:`_regularized`),
+# tried in turn until the Riccati synthesis of the regularized problem succeeds.
+REGULARIZATION = (1e-6, 1e-4, 1e-2)
+
+
 def _pow2(x: np.ndarray) -> np.ndarray:
     return 2.0 ** np.round(np.log2(np.maximum(x, 1e-300)))
 
@@ -283,16 +288,28 @@ def nominal_system(parts: Parts) -> ct.StateSpace:
 
 def _reference_point(parts: Parts):
     """``(gamma, X, Y, L, M)`` of a Riccati controller of the nominal problem, or None if there is none."""
-    n = parts.n
     n_u, n_y = parts.Bu.shape[1], parts.Cy.shape[0]
     nominal = nominal_system(parts)
+    for eps in REGULARIZATION:
+        regular = _regularized(nominal, n_y, n_u, eps)
+        point = _reference_at(parts, regular)
+        if point is not None or regular is nominal:  # a regular problem has one try
+            return point
+    return None
+
+
+def _reference_at(parts: Parts, regular: ct.StateSpace):
+    n = parts.n
+    n_u, n_y = parts.Bu.shape[1], parts.Cy.shape[0]
     try:
-        ref = hinf_synthesis(nominal, n_y, n_u, "optimal", gamma_margin=0.05, check=False, gamma_tolerance=1e-2)
+        ref = hinf_synthesis(regular, n_y, n_u, "optimal", gamma_margin=0.05, check=False, gamma_tolerance=1e-2)
         K = ref.controller
         if K.nstates != n:
             return None
         gamma = 1.05 * ref.gamma
-        Xcl = bounded_real_solution(lower_lft(nominal, K, n_y, n_u), gamma)
+        # The regularized closed loop's solution also solves the original's (strict) bounded-real inequality,
+        # and is positive definite where the original closed loop has unobservable modes (D21 = 0).
+        Xcl = bounded_real_solution(lower_lft(regular, K, n_y, n_u), gamma)
         Xi = np.linalg.inv(Xcl)
         X, U, Y, V = Xcl[:n, :n], Xcl[:n, n:], Xi[:n, :n], Xi[:n, n:]
         Ak, Bk, Ck, Dk = abcd(K)
@@ -302,6 +319,44 @@ def _reference_point(parts: Parts):
     except (SynthesisError, np.linalg.LinAlgError, ValueError):
         return None
     return gamma, X, Y, L, M
+
+
+def _regularized(nominal: ct.StateSpace, n_y: int, n_u: int, eps: float) -> ct.StateSpace:
+    """A regular problem near a singular one, for the reference point only: ``[z; eps u]``, ``y + eps v``.
+
+    The Riccati route needs ``D12`` of full column rank and ``D21`` of full row
+    rank; the LMIs do not. A rank-deficient ``D12`` gets the error rows ``eps u``
+    and a rank-deficient ``D21`` the noise columns ``eps v`` (u and y are scaled to
+    unit norm before, so ``eps`` is relative). A controller of the regularized
+    problem stabilizes the original one with a closed-loop norm no larger (the
+    original channels are a part of the regularized ones), so its bounded-real
+    solution is a point of the original LMIs: good enough to balance with.
+    Regular problems are returned unchanged. The smaller ``eps``, the nearer the
+    point is to the singular optimum, and the nearer the LMI solver gets to it:
+    on the weighted-sensitivity problem of ``tests/test_lmi.py`` (D12 = 0) the
+    LMI optimum came 1.6 %, 0.64 %, 0.24 % and 0.11 % above the exact one with
+    eps = 1e-2, 1e-4, 1e-5 and 1e-6, against 3.5 % without a reference point.
+    """
+    A, B, C, D = abcd(nominal)
+    n_w, n_z = B.shape[1] - n_u, C.shape[0] - n_y
+    D12, D21 = D[:n_z, n_w:], D[n_z:, :n_w]
+    tol = 1e-9 * max(1.0, np.abs(D).max())
+    add_z = np.linalg.matrix_rank(D12, tol) < n_u if n_z else True
+    add_w = np.linalg.matrix_rank(D21, tol) < n_y if n_w else True
+    if not (add_z or add_w):
+        return nominal
+    nz2, nw2 = (n_u if add_z else 0), (n_y if add_w else 0)
+    n = A.shape[0]
+    B2 = np.hstack([B[:, :n_w], np.zeros((n, nw2)), B[:, n_w:]])
+    C2 = np.vstack([C[:n_z], np.zeros((nz2, n)), C[n_z:]])
+    D2 = np.zeros((n_z + nz2 + n_y, n_w + nw2 + n_u))
+    D2[:n_z, :n_w], D2[:n_z, n_w + nw2:] = D[:n_z, :n_w], D12
+    D2[n_z + nz2:, :n_w], D2[n_z + nz2:, n_w + nw2:] = D21, D[n_z:, n_w:]
+    if add_z:
+        D2[n_z:n_z + nz2, n_w + nw2:] = eps * np.eye(n_u)
+    if add_w:
+        D2[n_z + nz2:, n_w:n_w + nw2] = eps * np.eye(n_y)
+    return state_space(A, B2, C2, D2)
 
 
 def bounded_real_solution(cl: ct.StateSpace, gamma: float) -> np.ndarray:
@@ -331,11 +386,20 @@ def bounded_real_solution(cl: ct.StateSpace, gamma: float) -> np.ndarray:
     R = gamma**2 * np.eye(B.shape[1]) - D.T @ D
     if np.min(np.linalg.eigvalsh(R)) <= 0:
         raise ValueError("gamma below ||D||")
-    X = sla.solve_continuous_are(A, B, C.T @ C, -R, s=C.T @ D) / gamma
-    X = (X + X.T) / 2
-    if not np.all(np.isfinite(X)) or np.min(np.linalg.eigvalsh(X)) <= 0:
-        raise ValueError("bounded-real solution not positive definite")
-    return X
+    Q = C.T @ C
+    # Modes that z does not see get X = 0 in the stabilizing solution (singular problems: the plant's modes
+    # behind D21 = 0). Outputs sqrt(delta) x added in growing sizes make X positive definite; the level has
+    # the slack of the reference point's margin.
+    scale = max(float(np.abs(Q).max()), 1e-300)
+    for delta in (0.0, 1e-8, 1e-6, 1e-4):
+        try:
+            X = sla.solve_continuous_are(A, B, Q + delta * scale * np.eye(A.shape[0]), -R, s=C.T @ D) / gamma
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        X = (X + X.T) / 2
+        if np.all(np.isfinite(X)) and np.min(np.linalg.eigvalsh(X)) > 1e-12 * np.abs(X).max():
+            return X
+    raise ValueError("bounded-real solution not positive definite")
 
 
 def balancing(X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
