@@ -82,6 +82,30 @@ def test_reduced_two_dof_meets_issue_targets(stage_run, design):
     assert sim.attrs["settling_time"] <= 0.025
 
 
+@pytest.mark.parametrize("design", ["sdf_eq25", "tdf_eq25"])
+def test_stage_exports_in_float32(stage_run, tmp_path, design):
+    """Issue 13's stage gap: the discrete 10-state implemented controllers (100 us) pass the float32 word-length
+    check. The full controller's W1 state on the twist direction (closed-loop pole 1 - 1e-8, unseen by the plant)
+    is gone; the five near-integrators the plant does see round to pure accumulators (|z| = 1 in float32), which
+    the check reports and the loop stabilizes (measured max |z| 0.9901 and 0.9881)."""
+    import shutil
+    import subprocess
+
+    from maglev_cli.pipeline.export import export_result
+
+    path = artifacts.write_run(tmp_path / "stage.h5", stage_run)
+    done = export_result(path, design, "discrete", "c", "float32", out_dir=tmp_path / "c")
+    w = done.check
+    assert w.ok and w.stable and w.max_abs_pole < 0.995
+    assert w.realization == "modal" and w.accumulators == 5
+    assert abs(w.max_abs_pole - w.reference_max_abs_pole) < 1e-6
+    gcc = shutil.which("gcc")
+    if gcc:
+        source = next(p for p in done.files if p.name.endswith("_discrete.c"))
+        subprocess.run([gcc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-c", "-o", str(tmp_path / "k.o"),
+                        str(source)], check=True)
+
+
 def test_sweep_rows_and_storage(stage_run, tmp_path):
     sw = stage_run.sweeps[0]
     assert [r["varied"] for r in sw.rows] == ["base", "systems.W1_eq25.zpk.gain", "systems.W1_eq25.zpk.gain"]

@@ -212,13 +212,16 @@ def choose_realization(K: ct.StateSpace, loop: LoopModel, precision: str, realiz
                  f"{w.memory['states']:4d} B states; max |z| {w.max_abs_pole:.7f} (float64 "
                  f"{w.reference_max_abs_pole:.7f}), step error {w.step_error:.2e}, smallest safe "
                  f"{w.smallest_safe_bits if w.smallest_safe_bits is not None else '-'} bits"
+                 f"{f', {w.accumulators} modes rounded onto |z| = 1 (pure accumulators)' if w.accumulators else ''}"
                  f"{'' if w.ok else ': ' + '; '.join(w.problems)}")
     if candidates and not any(w.reference_max_abs_pole < 1.0 - STABILITY_MARGIN for w in candidates):
         radius = candidates[0].reference_max_abs_pole
         raise AnalysisError(
             f"the discrete controller's sampled-data loop is not stable by the margin {STABILITY_MARGIN:g} even in "
             f"float64 (max |z| = 1 - {1.0 - radius:.3g}): no word length can fix that. A closed-loop pole that slow "
-            "(often a weight's near-integrator) needs a longer sample time, or a faster pole in the design"
+            "(often a weight's near-integrator) needs a longer sample time, or a faster pole in the design; "
+            "for a loop-shaping design whose weight acts on an input direction the plant cannot see (the stage's "
+            "twist), reduce the implemented controller (reduce: {part: implemented}), which drops that mode"
         )
     mu_ref = reference_mu(K, loop)
     order = [realization] if realization is not None else \

@@ -112,6 +112,10 @@ class WordLengthResult:
         Multiplies and additions per step.
     memory : dict
         Bytes of coefficients and states at this precision.
+    accumulators : int
+        Controller modes the rounding puts on the unit circle (``|z| >= 1 - 1e-12``: a near-integrator at
+        ``1 - 1e-8`` becomes a pure accumulator in float32); the loop check above decides whether the plant
+        stabilizes them (it does when the plant sees them; a mode the plant cannot see fails the check).
     """
 
     realization: str
@@ -128,6 +132,7 @@ class WordLengthResult:
     problems: tuple[str, ...]
     operations: dict
     memory: dict
+    accumulators: int = 0
 
     @property
     def mu_change(self) -> float | None:
@@ -451,4 +456,11 @@ def _check(K, kind, precision, loop, mu_reference, *, mu_tolerance=MU_TOLERANCE,
         smallest_safe_bits=smallest_safe_bits(R, loop, fixed=fixed), ok=not problems, problems=tuple(problems),
         operations=Rq.operations() if fixed else R.operations(),
         memory=Rq.memory_bytes() if fixed else R.memory_bytes(precision),
+        accumulators=_accumulators(Kq),
     )
+
+
+def _accumulators(Kq: ct.StateSpace) -> int:
+    """Number of poles of the rounded controller on (or outside) the unit circle, to 1e-12."""
+    A = np.asarray(Kq.A, dtype=float)
+    return int(np.sum(np.abs(np.linalg.eigvals(A)) >= 1.0 - 1e-12)) if A.size else 0
