@@ -407,6 +407,8 @@ class ReferenceResult:
     discrete_verification: VerificationResult | None = None
     controller_input_names: tuple[str, ...] = ()
     controller_output_names: tuple[str, ...] = ()
+    margins: Mapping[str, MarginsResult] = field(default_factory=dict)  # by level (full, discrete)
+    margin_notes: tuple[str, ...] = ()  # why a level has no margins
 
 
 @dataclass(frozen=True)

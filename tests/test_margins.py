@@ -126,3 +126,55 @@ def test_unstable_loop_gets_no_margins():
     K = ct.ss([], [], [], [[0.5]])
     m = loop_margins(G, K)
     assert not m.closed_loop_stable and m.loops == ()
+
+
+# --------------------------------------------------------------------------- discrete controllers
+def _discrete_pi_loop(dt=0.05):
+    G = ct.ss(ct.tf([4.0], [1.0, 3.0, 2.0]))  # 4 / ((s + 1)(s + 2))
+    K = ct.ss(ct.c2d(ct.tf([0.5, 0.5], [1.0, 0.0]), dt, "tustin"))  # PI 0.5 (1 + 1/s), Tustin at dt
+    return G, K, dt
+
+
+@pytest.mark.filterwarnings("ignore:stability_margins")
+def test_discrete_controller_margins_match_python_control_on_the_zoh_loop():
+    # Independent reference: python-control's own c2d (ZOH) and stability_margins on the discrete loop,
+    # and the disk margin 1 / max |S - 1/2| from python-control's response at z = exp(j w dt) on a dense grid.
+    G, K, dt = _discrete_pi_loop()
+    m = loop_margins(G, K)
+    assert m.closed_loop_stable
+    Ld = ct.c2d(G, dt, "zoh") * K
+    poles = ct.poles(ct.feedback(Ld, 1))
+    assert m.closed_loop_max_real_pole == pytest.approx(np.max(np.abs(poles)) - 1.0, abs=1e-9)
+    gm, pm, _, wpc, wgc, _ = ct.stability_margins(Ld, returnall=False)
+    out = [lm for lm in m.loops if lm.point == "output"][0]
+    assert out.gain_margin == pytest.approx(gm, rel=1e-5) and out.phase_crossover == pytest.approx(wpc, rel=1e-5)
+    assert out.phase_margin == pytest.approx(pm, rel=1e-5) and out.gain_crossover == pytest.approx(wgc, rel=1e-5)
+    w = np.linspace(1e-4, np.pi / dt * (1 - 1e-9), 200001)
+    S = 1.0 / (1.0 + np.squeeze(Ld(np.exp(1j * w * dt))))
+    assert out.disk_alpha == pytest.approx(1.0 / np.max(np.abs(S - 0.5)), rel=1e-5)
+    assert out.disk_omega < np.pi / dt
+
+
+def test_discrete_margins_approach_the_continuous_ones_as_dt_shrinks():
+    # the sampled loop loses phase (ZOH: about w dt / 2): its margins converge to the continuous loop's from below
+    G = ct.ss(ct.tf([4.0], [1.0, 3.0, 2.0]))
+    Kc = ct.ss(ct.tf([0.5, 0.5], [1.0, 0.0]))
+    cont = [lm for lm in loop_margins(G, Kc).loops if lm.point == "output"][0]
+    prev = None
+    for dt in (0.1, 0.01, 0.001):
+        Kd = ct.ss(ct.c2d(ct.tf([0.5, 0.5], [1.0, 0.0]), dt, "tustin"))
+        d = [lm for lm in loop_margins(G, Kd).loops if lm.point == "output"][0]
+        assert d.phase_margin < cont.phase_margin and d.disk_alpha < cont.disk_alpha * (1 + 1e-9)
+        if prev is not None:
+            assert abs(d.phase_margin - cont.phase_margin) < abs(prev.phase_margin - cont.phase_margin)
+        prev = d
+    assert prev.phase_margin == pytest.approx(cont.phase_margin, abs=0.1)
+    assert prev.disk_alpha == pytest.approx(cont.disk_alpha, rel=1e-2)
+
+
+def test_mismatched_sample_times_are_refused():
+    G, K, dt = _discrete_pi_loop()
+    from maglev_cli.errors import AnalysisError
+
+    with pytest.raises(AnalysisError, match="sampled at"):
+        loop_margins(ct.c2d(G, 2 * dt, "zoh"), K)

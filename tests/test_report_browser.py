@@ -112,3 +112,22 @@ def test_margins_and_dscales_stored(small_run):
     by_point = {lm.point: lm for lm in m.loops}
     assert by_point["input"].disk_alpha == pytest.approx(by_point["output"].disk_alpha, rel=1e-6)
     assert m.simultaneous[0].alpha_lower == pytest.approx(by_point["input"].disk_alpha, rel=1e-4)
+
+
+def test_margins_of_discrete_controllers_and_references_stored(small_run):
+    """Discrete controllers (ZOH plant, z = exp(j w dt)) and references get margins like the designs' full level."""
+    data = read_result(small_run.h5_path)
+    hinf = data.design("hinf")
+    assert {"full", "reduced", "discrete"} <= set(hinf.margins)
+    ref = [r for r in data.references if r.name == "K1"][0]
+    assert set(ref.margins) == {"full", "discrete"}
+    for owner in (hinf, ref):
+        full, disc = owner.margins["full"], owner.margins["discrete"]
+        assert full.closed_loop_stable and disc.closed_loop_stable
+        dt = (owner.controllers.get("discrete") or owner.reference_discrete).dt
+        for lf, ld in zip(full.loops, disc.loops):
+            assert ld.disk_omega < np.pi / dt
+            # sampling at 61-80 us, far above the loop's crossover: the margins move by a few percent at most
+            assert ld.disk_alpha == pytest.approx(lf.disk_alpha, rel=0.1)
+    html = Path(small_run.report_path).read_text(encoding="utf-8")
+    assert html.count("Stability margins") >= 3  # hinf, dk and the reference K1

@@ -244,6 +244,10 @@ def _write_reference(group: h5py.Group, r: ReferenceResult) -> None:
     if r.discrete is not None:
         write_state_space(group.create_group(L.REFERENCE_DISCRETE), r.discrete, {**r.discrete_attrs, **names})
         write_verification(group.create_group(f"{L.VERIFICATION}/discrete"), r.discrete_verification)
+    for level, m in r.margins.items():
+        write_margins(group.create_group(f"{MARGINS}/{level}"), m)
+    if r.margin_notes:
+        group.attrs[L.MESSAGES] = np.array(r.margin_notes, dtype=h5py.string_dtype())
 
 
 def _write_sweep(group: h5py.Group, sw) -> None:  # sw: maglev_cli.results.SweepResult

@@ -169,7 +169,8 @@ def run_design(
         with timed(study.name, times, progress, label=f"{name}: {study.title}"):
             result = study.run_design(DesignContext(spec, name, plant, gp, result, progress))
     with timed("margins", times, progress, label=f"{name}: margins"):
-        margins, notes = design_margins(plant.system, {"full": result.controller, "reduced": result.reduced},
+        margins, notes = design_margins(plant.system, {"full": result.controller, "reduced": result.reduced,
+                                                       "discrete": result.discrete},
                                         result.two_dof, plant.input_names, plant.output_names)
         result = replace(result, margins=margins, messages=tuple(result.messages) + tuple(notes))
         _margin_lines(margins, progress)
@@ -300,6 +301,9 @@ def analyze_reference(spec: Spec, name: str, gp: GeneralizedPlant) -> ReferenceR
         disc = discretize_stage(gp, plant.system, K, ref.discretize, grid, quiet)
         result = replace(result, discrete=disc.controller, discrete_attrs=disc.attrs,
                          discrete_verification=disc.verification)
+    margins, notes = design_margins(plant.system, {"full": K, "discrete": result.discrete}, False,
+                                    plant.input_names, plant.output_names)
+    result = replace(result, margins=margins, margin_notes=tuple(notes))
     for study in applicable(spec):
         result = study.run_reference(spec, result)
     return result

@@ -24,6 +24,11 @@ The simultaneous (multiloop) disk margin lets every channel vary at once, indepe
 lower bound of mu an upper limit ``alpha_upper``.
 
 Margins are defined for a stable nominal closed loop; for an unstable one they are not computed.
+
+A discrete controller (sample time dt) closes the loop with the plant discretized by zero-order hold
+(``c2d(G, dt, "zoh")``, the exact sampled plant between the DAC and the ADC); the loop's responses are
+evaluated at ``z = exp(j omega dt)`` for ``0 <= omega < pi / dt`` (the Nyquist frequency), and
+``closed_loop_max_real_pole`` is ``max |z| - 1`` of the sampled closed loop (stable below 0).
 """
 
 from __future__ import annotations
@@ -237,13 +242,15 @@ def loop_margins(G: ct.StateSpace, K: ct.StateSpace, input_names=(), output_name
     Parameters
     ----------
     G : control.StateSpace
-        Continuous-time plant (``n_u`` inputs, ``n_y`` outputs).
+        Continuous-time plant (``n_u`` inputs, ``n_y`` outputs); discretized by zero-order hold when K is
+        discrete (or already discrete with K's sample time).
     K : control.StateSpace
-        Continuous-time controller from ``e = r - y`` to ``u`` (``n_y`` inputs, ``n_u`` outputs).
+        Controller from ``e = r - y`` to ``u`` (``n_y`` inputs, ``n_u`` outputs), continuous or discrete.
     input_names, output_names : sequence of str
         Names of the plant's inputs and outputs (the channels); defaults ``u1, ...`` and ``y1, ...``.
     omega : numpy.ndarray, optional
-        Frequency grid (rad/s); by default one spanning the dynamics of G and K, 60 points a decade.
+        Frequency grid (rad/s); by default one spanning the dynamics of G and K, 60 points a decade
+        (for a discrete loop below the Nyquist frequency).
 
     Returns
     -------
@@ -254,20 +261,25 @@ def loop_margins(G: ct.StateSpace, K: ct.StateSpace, input_names=(), output_name
     Raises
     ------
     AnalysisError
-        If a system is discrete-time or the sizes do not fit.
+        If the sample times do not fit (a discrete plant with a continuous or differently sampled
+        controller) or the sizes do not fit.
     """
-    if is_discrete(G) or is_discrete(K):
-        raise AnalysisError("margins are computed for continuous-time loops; pass the continuous controller")
+    dt = sample_time(K)
+    if is_discrete(G) and sample_time(G) != dt:
+        raise AnalysisError(f"the plant is sampled at {sample_time(G)} s but the controller at {dt}; pass the "
+                            "continuous plant (it is discretized by zero-order hold at the controller's dt)")
     if K.ninputs != G.noutputs or K.noutputs != G.ninputs:
         raise AnalysisError(f"controller is {K.noutputs}x{K.ninputs}; the plant needs {G.ninputs}x{G.noutputs}")
+    if dt is not None and not is_discrete(G):
+        G = zoh_plant(G, dt)
     A, B, C, D = negative_feedback(G, K)
-    cl_worst = max_real_pole(state_space(A, B, C, D))
+    cl_worst = max_real_pole(state_space(A, B, C, D, dt))
     stable = bool(cl_worst < -1e-9)
     names = {"input": list(input_names) or [f"u{j + 1}" for j in range(G.ninputs)],
              "output": list(output_names) or [f"y{j + 1}" for j in range(G.noutputs)]}
     if not stable:
         return MarginsResult(False, float(cl_worst), (), ())
-    grid = frequency_grid([G, K], points_per_decade=60) if omega is None else np.asarray(omega, dtype=float)
+    grid = _grid(G, K, dt) if omega is None else np.asarray(omega, dtype=float)
     loops, simultaneous = [], []
     for point in POINTS:
         Lsys = _loop_system(G, K, point)
@@ -311,6 +323,44 @@ def loop_margins(G: ct.StateSpace, K: ct.StateSpace, input_names=(), output_name
     return MarginsResult(True, float(cl_worst), tuple(loops), tuple(simultaneous))
 
 
+def zoh_plant(G: ct.StateSpace, dt: float) -> ct.StateSpace:
+    """The plant sampled by zero-order hold at ``dt`` (python-control's ``c2d``, a matrix exponential).
+
+    Parameters
+    ----------
+    G : control.StateSpace
+        Continuous-time plant.
+    dt : float
+        Sample time (s).
+
+    Returns
+    -------
+    control.StateSpace
+        The discrete plant (same inputs and outputs).
+
+    Raises
+    ------
+    AnalysisError
+        If the sampled matrices are not finite (a pole far beyond the sample rate).
+    """
+    Gd = ct.c2d(G, dt, "zoh")
+    if not all(np.all(np.isfinite(m)) for m in abcd(Gd)):
+        raise AnalysisError(f"the plant sampled at dt = {dt} s has non-finite matrices (poles far beyond 1/dt)")
+    return state_space(*abcd(Gd), dt)
+
+
+def _grid(G: ct.StateSpace, K: ct.StateSpace, dt: float | None) -> np.ndarray:
+    """The default grid: the dynamics of G and K, 60 a decade; a discrete loop's stops just below pi / dt."""
+    grid = frequency_grid([G, K], points_per_decade=60)
+    if dt is None:
+        return grid
+    nyquist = np.pi / dt
+    grid = grid[grid < nyquist * (1 - 1e-6)]
+    # the sampled loop's phase turns fastest near Nyquist: a dense last decade keeps its crossings apart
+    tail = nyquist * (1 - np.logspace(-6, 0, 120)[::-1][:-1] * 0.9)
+    return np.unique(np.concatenate([grid, tail[tail > 0]]))
+
+
 def feedback_controller(K: ct.StateSpace, n_y: int, two_dof: bool = False) -> ct.StateSpace:
     """The feedback part of a controller in the ``u = K (r - y)`` convention.
 
@@ -352,7 +402,8 @@ def design_margins(G: ct.StateSpace, controllers, two_dof: bool = False, input_n
     G : control.StateSpace
         The nominal plant.
     controllers : mapping of str to control.StateSpace or None
-        By level (``full``, ``reduced``, ...); None and discrete controllers are skipped.
+        By level (``full``, ``reduced``, ``discrete``); None is skipped; a discrete controller closes the
+        loop with the zero-order-hold plant (:func:`loop_margins`).
     two_dof : bool
         The controllers take ``[r; y]``.
     input_names, output_names : sequence of str
@@ -367,7 +418,7 @@ def design_margins(G: ct.StateSpace, controllers, two_dof: bool = False, input_n
     """
     out, messages = {}, []
     for level, K in controllers.items():
-        if K is None or is_discrete(K):
+        if K is None:
             continue
         try:
             out[level] = loop_margins(G, feedback_controller(K, G.noutputs, two_dof), input_names, output_names)
