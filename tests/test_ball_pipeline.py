@@ -54,7 +54,9 @@ def test_spec_plant_matches_the_module_reading():
         (lambda d: d["plant"]["uncertain_parameters"].__setitem__("Q", {"percent": 10}), "plant.uncertain_parameters.Q", "unknown parameter"),
         (lambda d: d["plant"]["uncertain_parameters"].__setitem__("Ki", {"percent": 10, "deviation": 1.0}), "plant.uncertain_parameters.Ki", "exactly one"),
         (lambda d: d["uncertainty"][0].__setitem__("kind", "real_scalar"), "uncertainty[0].kind", "dynamic channel"),
-        (lambda d: d["uncertainty"].pop(0), "uncertainty", "belong to no block"),
+        # (the designs' initial_d lists, one per block, would be refused first at load: dropped here)
+        (lambda d: (d["uncertainty"].pop(0), [x.pop("initial_d", None) for x in d["designs"].values()]),
+         "uncertainty", "belong to no block"),
         (lambda d: d["interconnection"]["blocks"][0].__setitem__("input", "u"), "interconnection.blocks[0].input", "one signal for each"),
     ],
 )

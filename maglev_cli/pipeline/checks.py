@@ -3,19 +3,17 @@
 The schema (:mod:`maglev_cli.spec`) cannot know how many inputs and outputs a
 physical plant model has; these checks run right after the plant is built
 (a cheap step) and before synthesis, so a wrong length or index still costs
-no numerics and writes nothing.
+no numerics and writes nothing. The same checks (:mod:`maglev_cli.spec.sizes`)
+already ran when the spec was loaded, with the sizes the spec alone gives;
+these cover the rest (a physical model's signals, blocks from an LFT extraction).
 """
 
 from __future__ import annotations
 
-from maglev_cli.errors import SpecError
 from maglev_cli.model.interconnect import GeneralizedPlant
 from maglev_cli.model.plants import PlantModel
 from maglev_cli.spec import Spec
-
-
-def _count(value) -> int | None:
-    return len(value) if isinstance(value, (list, tuple)) else None
+from maglev_cli.spec.sizes import check_block_lists, check_signal_lengths
 
 
 def check_against_plant(spec: Spec, plant: PlantModel) -> None:
@@ -38,24 +36,7 @@ def check_against_plant(spec: Spec, plant: PlantModel) -> None:
         Naming ``simulation.input_disturbance``, ``simulation.reference``, ``simulation.metrics_output``
         or ``disturbance_study.output``, and what the value must match.
     """
-    n_u, n_y = plant.system.ninputs, plant.system.noutputs
-    sim = spec.simulation
-    if sim is not None:
-        n = _count(sim.input_disturbance)
-        if n is not None and n not in (1, n_u):
-            raise SpecError("simulation.input_disturbance", f"{n} amplitudes; give one per plant input ({n_u}: "
-                            f"{', '.join(plant.input_names)}) or one number for all")
-        n = _count(sim.reference)  # one reference per plant output (two-degree-of-freedom designs too)
-        if n is not None and n not in (1, n_y):
-            raise SpecError("simulation.reference", f"{n} amplitudes; give one per plant output ({n_y}: "
-                            f"{', '.join(plant.output_names)}) or one number for all")
-        if sim.metrics_output is not None and sim.metrics_output >= n_y:
-            raise SpecError("simulation.metrics_output", f"output {sim.metrics_output} does not exist; the plant has "
-                            f"{n_y} outputs (0 to {n_y - 1}: {', '.join(plant.output_names)})")
-    ds = spec.disturbance_study
-    if ds is not None and ds.output >= n_y:
-        raise SpecError("disturbance_study.output", f"output {ds.output} does not exist; the plant has {n_y} outputs "
-                        f"(0 to {n_y - 1})")
+    check_signal_lengths(spec, plant.input_names, plant.output_names)
 
 
 def check_against_structure(spec: Spec, gp: GeneralizedPlant | None) -> None:
@@ -79,13 +60,4 @@ def check_against_structure(spec: Spec, gp: GeneralizedPlant | None) -> None:
     """
     if gp is None or gp.structure is None:
         return
-    n = len(gp.structure.blocks)
-    for k, d in spec.designs.items():
-        orders = getattr(d, "d_order", None)
-        if isinstance(orders, list) and len(orders) not in (n, n - 1):
-            raise SpecError(f"designs.{k}.d_order", f"{len(orders)} orders for {n} blocks; give one per block ({n}) "
-                            f"or one per block but the last ({n - 1})")
-        initial = getattr(d, "initial_d", None)
-        if initial is not None and len(initial) != n - 1:
-            raise SpecError(f"designs.{k}.initial_d", f"{len(initial)} values; give one per uncertainty block but "
-                            f"the last ({n - 1} of the {n} blocks)")
+    check_block_lists(spec, len(gp.structure.blocks))

@@ -6,7 +6,7 @@ Read by :mod:`maglev_cli.spec.keys` to refuse unknown keys before pydantic is im
 # fmt: off
 ROOT = 'Spec'
 
-SOURCES_SHA256 = '05d875b72f3285561069750fb30208ba92f42e3a6ab5d76d1fdd9be346ef5424'
+SOURCES_SHA256 = '078ce6796c901d9deb7a636455bc6e52b68ec274adca65d59f46143d665190c4'
 
 TABLE = {'AnalysisSpec': {'omega_min': None, 'omega_max': None, 'points_per_decade': None},
  'BlockConnection': {'system': None, 'input': None, 'output': None},
@@ -130,7 +130,9 @@ TABLE = {'AnalysisSpec': {'omega_min': None, 'omega_max': None, 'points_per_deca
                'parameters': ('dict', ('any', [('model', 'PlantParameterSpec')])),
                'uncertain_parameters': ('dict', ('model', 'UncertainParameterSpec')),
                'inputs': None,
-               'outputs': None},
+               'outputs': None,
+               'units': ('model', 'PlantUnitsSpec')},
+ 'PlantUnitsSpec': {'inputs': None, 'outputs': None},
  'ReduceSpec': {'method': None, 'order': None, 'mu_budget': None, 'part': None},
  'ReferenceSpec': {'ss': ('model', 'StateSpaceForm'),
                    'tf': ('model', 'TransferFunctionForm'),

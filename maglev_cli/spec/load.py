@@ -21,6 +21,7 @@ from maglev_cli.spec.designs import DESIGN_SETTINGS
 from maglev_cli.spec.keys import UNKNOWN_KEY, key_text, unknown_key_error
 from maglev_cli.spec.limits import MAX_SPEC_BYTES
 from maglev_cli.spec.root import Spec
+from maglev_cli.spec.sizes import check_static_sizes
 from maglev_cli.spec.yaml_load import load_yaml
 
 # Tags pydantic puts into an error location that are not keys of the spec: the discriminator of the
@@ -125,6 +126,7 @@ def parse_spec(text: str, source: str = "<spec>") -> Spec:
         raise unknown
     spec = _validate(data)
     _check_sweep_runs(spec, data)
+    check_static_sizes(spec)  # lengths against the plant and the blocks, where the spec alone gives them
     return spec
 
 
