@@ -54,7 +54,8 @@ def test_failed_d_fit_falls_back_to_constant_d(beam_spec, beam_gp, monkeypatch):
     its, best, msgs = dk_iteration(beam_gp, design, _verify(beam_gp))
     assert len(its) >= 2
     assert all(it.d_order == (0, 0) for it in its)
-    assert any("dynamic D failed (D-scaling fit, block 0: made to fail" in m and "constant D" in m for m in msgs)
+    assert any("dynamic D (D orders [1]) failed (D-scaling fit, block 0: made to fail" in m and "constant D" in m
+               for m in msgs)
     # Constant scalings minimizing the scaled peak still improve on the first step (mu 1.29).
     assert min(it.mu_peak for it in its) < its[0].mu_peak
 
@@ -76,7 +77,7 @@ def test_failed_k_step_falls_back_to_constant_d(beam_spec, beam_gp, monkeypatch)
     design = spec.designs["dk"].model_copy(update={"max_iterations": 2})
     its, best, msgs = dk_iteration(beam_gp, design, _verify(beam_gp))
     assert len(its) == 2 and its[1].d_order == (0, 0)
-    assert any("used constant D" in m for m in msgs)
+    assert any("using constant D" in m for m in msgs)
 
 
 def test_failed_k_steps_keep_last_good_iteration(beam_spec, beam_gp, monkeypatch):

@@ -31,6 +31,7 @@ from maglev_cli.synthesis.lmi.check import robust_performance_check
 from maglev_cli.synthesis.lmi.design import lmi_design, uncertainty_structure
 from maglev_cli.synthesis.loopshape import loop_shaping_1dof, loop_shaping_2dof
 from maglev_cli.synthesis.musyn.dk import dk_iteration
+from maglev_cli.synthesis.scaling import hinf_channel_scaling
 from maglev_cli.systems import lower_lft
 from maglev_cli.verification.robustness import loop_shaping_controller, verify_controller
 
@@ -100,19 +101,28 @@ def _verify_full(inp: MethodInputs, K: ct.StateSpace):
 
 def _hinf_riccati(inp: MethodInputs) -> DesignResult:
     design, gp = inp.settings, inp.gp
-    h = hinf_synthesis(
-        gp.system, gp.n_y, gp.n_u, design.gamma,
-        gamma_margin=design.gamma_margin,
-        gamma_tolerance=design.gamma_tolerance,
-        max_bisection_steps=design.max_bisection_steps,
+
+    def k_step(P, check: bool = True, gamma=design.gamma, margin=design.gamma_margin, tol=design.gamma_tolerance):
+        return hinf_synthesis(P, gp.n_y, gp.n_u, gamma, gamma_margin=margin, gamma_tolerance=tol,
+                              max_bisection_steps=design.max_bisection_steps, check=check)
+
+    h = k_step(gp.system)
+    h, scaling_attrs, scaling_messages = hinf_channel_scaling(
+        gp.system, gp.structure, gp.n_y, gp.n_u, h, design.scale_channels,
+        k_step=lambda P: k_step(P, check=False),
+        gamma_of=lambda P: k_step(P, check=False, gamma="optimal", margin=0.0, tol=1e-2).gamma_optimal,
+        names=[b.name for b in gp.structure.blocks] if gp.structure is not None else None,
     )
+    for m in scaling_messages:
+        inp.progress(f"  {m}")
     inp.progress(
         f"  gamma {h.gamma:.5g} (optimum {h.gamma_optimal if h.gamma_optimal else float('nan'):.5g}), "
         f"closed-loop norm {h.closed_loop_norm:.5g}, K order {h.controller.nstates}"
     )
     verification = {"full": _verify_full(inp, h.controller)} if gp.structure is not None else {}
-    attrs = {"gamma_optimal": h.gamma_optimal, "closed_loop_norm": h.closed_loop_norm}
-    return DesignResult(inp.name, design.method, h.gamma, h.controller, attrs=attrs, verification=verification)
+    attrs = {"gamma_optimal": h.gamma_optimal, "closed_loop_norm": h.closed_loop_norm, **scaling_attrs}
+    return DesignResult(inp.name, design.method, h.gamma, h.controller, attrs=attrs, verification=verification,
+                        messages=tuple(scaling_messages))
 
 
 def _dk_iteration(inp: MethodInputs) -> DesignResult:

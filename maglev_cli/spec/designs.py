@@ -159,6 +159,9 @@ class HinfRiccatiDesign(_GammaSearch):
     family = "riccati"
     method: Literal["hinf_riccati"]
     gamma: float | Literal["optimal"] = "optimal"
+    # "auto": solve min ||D F_l(P, K) D^-1|| with the constant block scaling D minimizing the optimal gamma
+    # (synthesis/scaling.py); "none": the unscaled problem, with a warning when the channels are badly scaled.
+    scale_channels: Literal["auto", "none"] = "none"
 
 
 @_register
@@ -174,7 +177,8 @@ class DKIterationDesign(_GammaSearch):
     target_mu: float = Field(0.0, ge=0.0)
     # Constant D for the first K step, one positive value per block but the last (mu does not depend on
     # it; it conditions the first H-infinity problem, like the beam paper's 1e-7 factors of its weights).
-    initial_d: list[float] | None = None
+    # "auto": chosen when the channels are badly scaled (synthesis/scaling.py); null: D = I.
+    initial_d: list[float] | Literal["auto"] | None = "auto"
     # "d": the D step fits D only, real blocks treated as complex (the ball paper). "dg": D-G-K, the G
     # scalings of the mixed upper bound are fitted too and used in the K step (synthesis/dgk.py).
     scalings: Literal["d", "dg"] = "d"
@@ -182,8 +186,8 @@ class DKIterationDesign(_GammaSearch):
     @field_validator("initial_d")
     @classmethod
     def _positive_d(cls, v):
-        if v is not None and (not v or any(not x > 0 for x in v)):
-            raise ValueError("give positive values, one per uncertainty block except the last")
+        if isinstance(v, list) and (not v or any(not x > 0 for x in v)):
+            raise ValueError("give 'auto', null (D = I) or positive values, one per uncertainty block except the last")
         return v
 
     @field_validator("first_gamma")

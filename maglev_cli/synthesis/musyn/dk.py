@@ -3,24 +3,28 @@
 Iteration k (Balas et al., mu-Analysis and Synthesis Toolbox; the beam paper, section 5.2):
 
 1. K step: H-infinity synthesis on the D-scaled plant
-   ``P_k = diag(D_z, I) P diag(D_w^-1, I)`` (``D = I`` at k = 1, where the spec
-   may fix gamma, as the paper does with gamma_1 = 1.3).
+   ``P_k = diag(D_z, I) P diag(D_w^-1, I)``. At k = 1 ``D`` is constant: ``initial_d: auto`` (the
+   default) keeps ``D = I`` unless the channels are badly scaled, and then takes the constant block
+   scaling minimizing the optimal gamma (:mod:`maglev_cli.synthesis.scaling`); a list fixes it, null
+   is ``D = I``. The spec may fix the first gamma, as the beam paper does with gamma_1 = 1.3.
 2. Analysis: mu upper and lower bounds of ``F_l(P, K_k)`` with the *unscaled*
    plant, on a refined grid; this is the number that counts.
 3. D step: the upper bound's frequency-wise scalings ``d_j(omega)`` fitted by
    stable minimum-phase rational functions (:mod:`maglev_cli.synthesis.musyn.dscale`),
-   weighted by the upper bound so the fit is best where mu is large.
+   weighted by the upper bound, three times more where it is within 5 % of its peak, so the fit is
+   best where mu is large.
 
 With ``scalings: dg`` (D-G-K, for structures with real blocks) steps 1 and 3 use the mixed bound's D
 and G scalings instead (:mod:`maglev_cli.synthesis.musyn.dgk`: G fitted too, K step by bisection on the
-level beta); a D-G-K step that fails falls back to the D-only step of that iteration, with the reason
+level beta); a D-G-K step that fails falls back to the D-only step of that try, with the reason
 in the messages.
 
-The loop stops at ``max_iterations``, when mu reaches ``target_mu``, or when
-an iteration does not improve the best mu peak by 0.1 %; the best
-iteration's controller is the design's controller. A K step or D fit that
-fails ends the loop with the last good iteration kept and the reason
-recorded.
+``max_iterations`` is the number of tries. Each D step starts from the best iteration so far (the
+base); a try within 1 % of the base's mu has converged and ends the loop; a worse one is followed by
+the next variant from the same base (the configured D orders, the automatic order, the minimax
+constant D, uniform orders 1 and 2). The loop also stops at ``max_iterations``, at ``target_mu``, or
+when the variants of the base are used up; the best iteration's controller is the design's
+controller, and every try is in the messages.
 """
 
 from __future__ import annotations
@@ -43,8 +47,11 @@ from maglev_cli.spec import DKIterationDesign
 from maglev_cli.systems import abcd, frequency_response, lower_lft, sigma_max, state_space, static_gain
 from maglev_cli.synthesis.hinf import hinf_synthesis
 from maglev_cli.synthesis.musyn.dgk import dgk_k_step, dgk_step
+from maglev_cli.synthesis.scaling import choose_channel_scaling
 
-IMPROVEMENT = 1e-3  # relative mu improvement an iteration must bring to continue
+IMPROVEMENT = 1e-3  # relative mu improvement that makes an iteration the new base of the D steps
+STALL = 0.01  # a try within 1 % above the base (and not below it by IMPROVEMENT): converged, stop
+CONSTANT = "constant"  # the D-step variant with the minimax constant D of the base's closed loop
 
 
 def dk_iteration(
@@ -64,15 +71,25 @@ def dk_iteration(
     verify : callable
         ``verify(K)`` returns the mu analysis of ``F_l(P, K)`` (with D scalings).
     progress : callable
-        Receives one line per iteration.
+        Receives one line per iteration and every message, once, when it happens.
 
     Returns
     -------
     iterations : list of IterationResult
+        Every K step that produced a controller, in order (a try whose steps all failed adds none).
     best : int
         Index into ``iterations`` of the lowest mu peak.
     messages : list of str
-        Why the loop stopped, and any recoverable failure.
+        What was tried, why the loop stopped, and any recoverable failure.
+
+    Notes
+    -----
+    ``max_iterations`` counts K steps (tries). Every D step starts from the *base*, the best
+    iteration so far; an iteration that lowers the best mu by at least IMPROVEMENT becomes the base.
+    A try within STALL (1 %) above the base has converged and ends the loop. A worse try is not the
+    end: the next try starts from the same base with the next D-step variant (:func:`_variants`: the
+    configured orders, ``auto``, the minimax constant D, other uniform orders); the loop also stops
+    when all variants of the base are used up, at ``target_mu``, or after ``max_iterations`` tries.
     """
     if gp.structure is None:
         raise SynthesisError("dk_iteration needs a block structure: add an 'uncertainty' list to the spec")
@@ -83,8 +100,14 @@ def dk_iteration(
             f"d_order lists {len(orders)} orders for {n_blocks} blocks (give one per block, or n_blocks - 1)"
         )
     orders_arg = orders if isinstance(orders, (str, list)) else [int(orders)] * (n_blocks - 1)
+    orders_arg = orders_arg[: n_blocks - 1] if isinstance(orders_arg, list) else orders_arg
     messages: list[str] = []
     iterations: list[IterationResult] = []
+
+    def note(text: str) -> None:
+        messages.append(text)
+        progress(f"  {text}")
+
     def k_step(P, gamma_setting, check: bool = True):
         return hinf_synthesis(
             P, gp.n_y, gp.n_u, gamma_setting,
@@ -97,85 +120,165 @@ def dk_iteration(
     def d_step(v: VerificationResult, orders_now):
         cost = _next_gamma_cost(gp, design) if orders_now == "auto" else None
         data = _tamed_scalings(v)
-        fit = fit_dscalings(v.omega, list(data), orders_now, weight=v.mu_upper, mu_cost=cost)
+        fit = fit_dscalings(v.omega, list(data), orders_now, weight=_fit_weight(v), mu_cost=cost)
         P = scaled_plant(gp.system, scaling_systems(fit, gp.structure), gp.n_y, gp.n_u)
         orders_fit = tuple(int(o) for o in fit.orders)
         return P, orders_fit, _dscales_record(v.omega, data, fit.systems, orders_fit)
 
-    constant = [0] * (n_blocks - 1)
-    for k in range(1, design.max_iterations + 1):
+    def record(h, d_order, dscales, label, t0, extra=""):
+        v = verify(h.controller)
+        it = IterationResult(len(iterations) + 1, h.gamma, h.controller, v, d_order, time.perf_counter() - t0, dscales)
+        iterations.append(it)
+        progress(
+            f"  {label} {it.k}{extra}: gamma {h.gamma:.4f}  mu {v.mu_peak:.4f} (lower {v.mu_lower_peak:.4f}) "
+            f"at {v.mu_peak_omega:.4g} rad/s  D orders {list(d_order)}  K order {h.controller.nstates}  "
+            f"{it.time_s:.2f} s"
+        )
+        if not v.closed_loop_stable:
+            note(f"iteration {it.k}: closed loop with the unscaled plant is unstable")
+        return it
+
+    t0 = time.perf_counter()
+    h = _first_k_step(gp, design, k_step, n_blocks, note)  # a failure here is the design's failure
+    it = record(h, tuple(0 for _ in range(n_blocks)), None, "D-K", t0)
+    base, used = 0, 0  # index of the base iteration, variants of it used so far
+    orders_tried: set = set()  # (base, D orders) of the K steps made
+    variants = _variants(orders_arg, n_blocks)
+    stop = None
+    if design.target_mu and it.mu_peak <= design.target_mu:
+        stop = f"stopped at iteration 1: mu {it.mu_peak:.4f} reached target {design.target_mu}"
+    attempt = 1  # tries made (K steps, or failed D steps)
+    while attempt < design.max_iterations and not stop:
+        if used >= len(variants):
+            stop = (f"converged: no D-step variant improves iteration {base + 1} (mu {iterations[base].mu_peak:.4f}) "
+                    f"by {IMPROVEMENT:.1%}; tried {', '.join(_variant_name(x) for x in variants)}")
+            break
+        variant = variants[used]
+        used += 1
+        attempt += 1
         t0 = time.perf_counter()
-        label = "D-K"
-        d_order: tuple[int, ...] = tuple(0 for _ in range(n_blocks))
-        if k == 1:
-            P_1 = gp.system
-            if design.initial_d is not None:
-                if len(design.initial_d) != n_blocks - 1:
-                    raise SynthesisError(
-                        f"initial_d has {len(design.initial_d)} values; give one per uncertainty block but the last "
-                        f"({n_blocks - 1})"
-                    )
-                P_1 = _constant_scaled_by(gp, design.initial_d)
-            h = k_step(P_1, design.first_gamma)  # a failure here is the design's failure
-        else:
-            v_prev = iterations[-1].verification
-            h, label = None, "D-K"
-            if design.scalings == "dg":
-                h, d_order, dscales = _dgk_k_step(gp, design, iterations[-1].controller, v_prev, orders_arg, k,
-                                         messages, progress)
-                label = "D-G-K" if h is not None else label
-        if k == 1 or h is None:  # a D-G-K step that succeeded keeps its scalings record
-            dscales = None
-        if h is None:  # scalings "d", or the D-G-K step failed: the D-only step
+        base_it = iterations[base]
+        v_prev, K_prev = base_it.verification, base_it.controller
+        extra = f" (from {base + 1}, {_variant_name(variant)})" if (base != len(iterations) - 1 or used > 1) else ""
+        h, label, d_order, dscales = None, "D-K", tuple(0 for _ in range(n_blocks)), None
+        if design.scalings == "dg" and variant != CONSTANT:
+            h, d_order, dscales = _dgk_k_step(gp, design, K_prev, v_prev, variant, attempt, note)
+            label = "D-G-K" if h is not None else label
+        if h is None and variant != CONSTANT:
             try:
-                P_k, d_order, dscales = d_step(v_prev, orders_arg)
+                P_k, d_order, dscales = d_step(v_prev, variant)
                 # The assumptions were checked on P at k = 1. Stable, minimum-phase D scalings on the w and z
                 # channels change neither stabilizability/detectability nor the rank and zero conditions,
                 # but wide scalings make the numerical rank tests unreliable; the result is verified anyway.
                 h = k_step(P_k, "optimal", check=False)
             except MaglevError as exc:
                 # Wildly varying scalings (a poor previous controller, badly scaled channels) can give a fit or
-                # a scaled plant the K step cannot use; the minimax constant scalings of the current loop always give one.
-                if orders_arg == constant:
-                    messages.append(f"iteration {k}: D-K step failed ({exc}); keeping iteration {best_index(iterations) + 1}")
-                    break
-                try:
-                    P_k = _constant_scaled_plant(gp, iterations[-1].controller, v_prev.omega)
-                    d_order, dscales = tuple(0 for _ in range(n_blocks)), None
-                    h = k_step(P_k, "optimal", check=False)
-                except MaglevError as exc2:
-                    messages.append(
-                        f"iteration {k}: D-K step failed with the fitted D ({exc}) and with constant D ({exc2}); "
-                        f"keeping iteration {best_index(iterations) + 1}"
-                    )
-                    break
-                messages.append(f"iteration {k}: dynamic D failed ({exc}); used constant D scalings")
-                progress(f"  {messages[-1]}")
-        v = verify(h.controller)
-        it = IterationResult(k, h.gamma, h.controller, v, d_order, time.perf_counter() - t0, dscales)
-        iterations.append(it)
-        progress(
-            f"  {label} {k}: gamma {h.gamma:.4f}  mu {v.mu_peak:.4f} (lower {v.mu_lower_peak:.4f}) "
-            f"at {v.mu_peak_omega:.4g} rad/s  D orders {list(d_order)}  K order {h.controller.nstates}  "
-            f"{it.time_s:.2f} s"
-        )
-        if not v.closed_loop_stable:
-            messages.append(f"iteration {k}: closed loop with the unscaled plant is unstable")
-        if design.target_mu and v.mu_peak <= design.target_mu:
-            messages.append(f"stopped at iteration {k}: mu {v.mu_peak:.4f} reached target {design.target_mu}")
-            break
-        if k > 1:
-            previous_best = iterations[best_index(iterations[:-1])].mu_peak
-            if not v.mu_peak < previous_best * (1 - IMPROVEMENT):
-                messages.append(
-                    f"stopped at iteration {k}: mu {v.mu_peak:.4f} does not improve on {previous_best:.4f} "
-                    f"by {IMPROVEMENT:.1%}"
-                )
-                break
-        if k == design.max_iterations:
-            messages.append(f"stopped at max_iterations = {k}")
-            break
-    return iterations, best_index(iterations), messages
+                # a scaled plant the K step cannot use; the minimax constant scalings of the base always give
+                # one (once per base: the same constant D gives the same K step).
+                if CONSTANT in variants[used:]:
+                    variants = [x for x in variants if x != CONSTANT]
+                elif CONSTANT in variants:
+                    note(f"try {attempt}: dynamic D ({_variant_name(variant)}) failed ({_whole(exc)})")
+                    continue
+                note(f"try {attempt}: dynamic D ({_variant_name(variant)}) failed ({_whole(exc)}); "
+                     "using constant D scalings")
+                h, d_order, dscales = None, tuple(0 for _ in range(n_blocks)), None
+            else:
+                if (base, d_order) in orders_tried:  # e.g. the automatic order chose the configured one again
+                    note(f"try {attempt}: {_variant_name(variant)} chose D orders {list(d_order[:-1])} again; "
+                         "next variant")
+                    attempt -= 1  # no K step made: not a try
+                    continue
+        if h is None:
+            try:
+                h = k_step(_constant_scaled_plant(gp, K_prev, v_prev.omega), "optimal", check=False)
+            except MaglevError as exc2:
+                note(f"try {attempt}: the K step with constant D failed too ({_whole(exc2)})")
+                continue
+        orders_tried.add((base, d_order))
+        it = record(h, d_order, dscales, label, t0, extra)
+        base_mu = iterations[base].mu_peak
+        if design.target_mu and it.mu_peak <= design.target_mu:
+            stop = f"stopped at iteration {it.k}: mu {it.mu_peak:.4f} reached target {design.target_mu}"
+        elif it.verification.closed_loop_stable and it.mu_peak < base_mu * (1 - IMPROVEMENT):
+            base, used = len(iterations) - 1, 0
+            variants = _variants(orders_arg, n_blocks)
+        elif it.verification.closed_loop_stable and it.mu_peak <= base_mu * (1 + STALL):
+            # within a percent of the base: the iteration has converged (a worse step is tried again below)
+            stop = (f"converged at iteration {it.k}: mu {it.mu_peak:.4f} within {STALL:.0%} of iteration "
+                    f"{base + 1} ({base_mu:.4f})")
+        else:
+            note(f"iteration {it.k}: mu {it.mu_peak:.4f} does not improve on iteration {base + 1} "
+                 f"({iterations[base].mu_peak:.4f}) by {IMPROVEMENT:.1%}; next try from iteration {base + 1}")
+    best = best_index(iterations)
+    if stop is None:
+        stop = f"stopped at max_iterations = {design.max_iterations} tries"
+    note(f"{stop}; keeping iteration {best + 1} (mu {iterations[best].mu_peak:.4f})")
+    return iterations, best, messages
+
+
+def _variants(orders, n_blocks: int) -> list:
+    """The D-step variants tried from one base, in order: configured, then alternatives.
+
+    The configured orders first, then the automatic order, the minimax constant D (the K step then
+    reaches at most the base's constant-D peak) and the uniform orders 1 and 2 not yet listed.
+    """
+    out = [orders]
+    for alt in ("auto", CONSTANT, [1] * (n_blocks - 1), [2] * (n_blocks - 1)):
+        if alt not in out:
+            out.append(alt)
+    return out[:4]
+
+
+def _variant_name(variant) -> str:
+    if variant == CONSTANT:
+        return "constant D"
+    if variant == "auto":
+        return "automatic D order"
+    return f"D orders {list(variant)}"
+
+
+def _whole(exc: BaseException) -> str:
+    """The exception's text on one line (never cut: slycot's messages span several lines)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _first_k_step(gp: GeneralizedPlant, design: DKIterationDesign, k_step, n_blocks: int, note):
+    """The first K step: D = I, the spec's constant ``initial_d``, or the automatic channel scaling."""
+    init = design.initial_d
+    if isinstance(init, list):
+        if len(init) != n_blocks - 1:
+            raise SynthesisError(
+                f"initial_d has {len(init)} values; give one per uncertainty block but the last ({n_blocks - 1})"
+            )
+        return k_step(_constant_scaled_by(gp, init), design.first_gamma)
+    h0 = k_step(gp.system, design.first_gamma)
+    if init is None or n_blocks < 2:
+        return h0
+    gamma_of = _next_gamma_cost(gp, design, tolerance=1e-2)
+    sc = choose_channel_scaling(
+        gp.system, gp.structure, gp.n_y, gp.n_u, lambda P: k_step(P, design.first_gamma, check=False),
+        lambda P: gamma_of(systems=None, plant=P), first=h0,
+    )
+    names = [b.name for b in gp.structure.blocks]
+    if sc.badly_scaled or sc.applied:
+        note(f"initial_d auto: {sc.summary(names)}; {'; '.join(sc.notes)}")
+    return sc.result
+
+
+def _fit_weight(v: VerificationResult) -> np.ndarray:
+    """Fit weight: the mu upper bound, with extra weight where it is within a few percent of its peak.
+
+    The next K step's gamma is set near the mu peak; a fit that is accurate there and loose where mu
+    is small costs little (issue 16: fit where it matters).
+    """
+    mu = np.asarray(v.mu_upper, dtype=float)
+    top = float(np.max(mu)) if mu.size else 1.0
+    near = mu >= (1.0 - NEAR_PEAK) * top
+    return mu * np.where(near, NEAR_PEAK_WEIGHT, 1.0)
+
+
+NEAR_PEAK, NEAR_PEAK_WEIGHT = 0.05, 3.0
 
 
 DECADES_AROUND_PEAK = 3.0
@@ -240,38 +343,39 @@ def _constant_scaled_by(gp: GeneralizedPlant, d) -> ct.StateSpace:
     return scaled_plant(gp.system, scaling_systems(systems_as_fits(fits), gp.structure), gp.n_y, gp.n_u)
 
 
-def _dgk_k_step(gp, design, K_prev, v_prev, orders, k, messages, progress):
-    """The D-G-K K step (synthesis/dgk.py) with its scalings record; (None, (), None) with the reason in messages when it fails."""
+def _dgk_k_step(gp, design, K_prev, v_prev, orders, k, note):
+    """The D-G-K K step (synthesis/dgk.py) with its scalings record; (None, (), None) with the reason noted when it fails."""
     try:
         step = dgk_step(gp, K_prev, v_prev, orders)
         h, beta, beta_min, step, notes = dgk_k_step(step, margin=design.gamma_margin,
                                                      max_steps=design.max_bisection_steps)
     except (MaglevError, np.linalg.LinAlgError) as exc:  # a numerical failure of the step, not of the design
-        messages.append(f"iteration {k}: D-G-K step failed ({exc}); used the D-only step")
-        progress(f"  {messages[-1]}")
+        note(f"try {k}: D-G-K step failed ({_whole(exc)}); used the D-only step")
         return None, (), None
     # gamma 1 at beta certifies mixed mu <= beta for the new controller (see synthesis/dgk.py): the
     # iteration's "gamma" is that level beta, the counterpart of the scaled gamma of a D-K step
     h = dataclasses.replace(h, gamma=beta)
     extra = f" ({'; '.join(notes)})" if notes else ""
-    messages.append(f"iteration {k}: {step.summary()}; K step at beta {beta:.4f} (smallest {beta_min:.4f}){extra}")
+    note(f"try {k}: {step.summary()}; K step at beta {beta:.4f} (smallest {beta_min:.4f}){extra}")
     return h, step.d_order, step.dscales_record()
 
 
-def _next_gamma_cost(gp: GeneralizedPlant, design: DKIterationDesign):
+def _next_gamma_cost(gp: GeneralizedPlant, design: DKIterationDesign, tolerance: float = 1e-3):
     """``mu_cost`` for the automatic D order: the optimal gamma of the next K step with those fits.
 
     The scaled H-infinity norm bounds mu of the next iteration, so "the lowest
     order whose fit costs little mu" is the lowest order whose achievable
     gamma is within 1 % of the best order tried (dscale.MU_COST_TOLERANCE).
-    One bisection per candidate order, at a coarser tolerance than the design.
+    One bisection per candidate order, at a coarser tolerance than the design. ``cost(None, plant=P)``
+    gives the same number for an already scaled plant (the automatic initial_d).
     """
 
-    def cost(systems) -> float:
+    def cost(systems, plant=None) -> float:
         try:
-            P = scaled_plant(gp.system, scaling_systems(systems_as_fits(systems), gp.structure), gp.n_y, gp.n_u)
+            P = plant if plant is not None else scaled_plant(
+                gp.system, scaling_systems(systems_as_fits(systems), gp.structure), gp.n_y, gp.n_u)
             h = hinf_synthesis(
-                P, gp.n_y, gp.n_u, "optimal", gamma_margin=0.0, gamma_tolerance=1e-3,
+                P, gp.n_y, gp.n_u, "optimal", gamma_margin=0.0, gamma_tolerance=tolerance,
                 max_bisection_steps=design.max_bisection_steps, check=False,
             )
         except MaglevError:
