@@ -225,7 +225,8 @@ def design(
 
 def _print_run(record) -> None:
     """The summary tables of one finished spec, its verdict lines and the files written."""
-    from maglev_cli.pipeline.summary import run_summary_rows, simulation_rows, sweep_rows, verdict_lines
+    from maglev_cli.pipeline.summary import (run_summary_rows, simulation_rows, sweep_rows, verdict_lines,
+                                             worst_case_lines)
 
     _end_progress()
 
@@ -246,6 +247,8 @@ def _print_run(record) -> None:
     typer.echo("")
     for line in verdict_lines(run):
         typer.echo(f"requirements {line}")
+    for line in worst_case_lines(run):
+        typer.echo(f"worst case {line}")
     if record.output is not None:
         typer.echo(f"wrote {record.output.h5_path}")
         typer.echo(f"wrote {record.output.report_path}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from maglev_cli.studies import STUDIES
 from maglev_cli.results import RunResult, VerificationResult
 from maglev_cli.verification.requirements import failed_checks, verdict_words
+from maglev_cli.verification.worstcase import summary_line
 
 
 def verification_row(name: str, v: VerificationResult) -> dict:
@@ -75,6 +76,22 @@ def verdict_lines(run: RunResult) -> list[str]:
     list of str
     """
     return [f"{d.name}: {verdict_words(d.verdict)}" for d in run.designs]
+
+
+def worst_case_lines(run: RunResult) -> list[str]:
+    """One line per design and verified level: the worst-case analysis in words.
+
+    Parameters
+    ----------
+    run : RunResult
+        The finished run.
+
+    Returns
+    -------
+    list of str
+        E.g. ``dk (full): tolerates 135 % of the modelled uncertainty (...); worst-case gain 0.82-0.84 ...``.
+    """
+    return [f"{d.name} ({level}): {summary_line(w)}" for d in run.designs for level, w in d.worst_case.items()]
 
 
 def run_passed(run: RunResult) -> bool:

@@ -27,6 +27,7 @@ from maglev_cli.artifacts.read import StateSpaceData, read_result
 from maglev_cli.results import RequirementCheck
 from maglev_cli.verification.requirements import verdict_words
 from maglev_cli.report.montecarlo import monte_carlo_html
+from maglev_cli.report.worstcase import worst_case_html
 
 log = logging.getLogger(__name__)
 
@@ -203,7 +204,7 @@ def _gap_text(up, lo):
 def _verification_html(design, dpi) -> str:
     if not design.verification:
         if str(design.method or "").startswith("loop_shaping"):
-            return ("<p>No mu verification: a loop-shaping design has no uncertainty structure; its robustness "
+            return ("<p>No mu verification: the spec gives this loop-shaping design no uncertainty structure; its robustness "
                     "is the stability margin epsilon_max above, the margins and the loop functions.</p>")
         return note(f"No verification stored for {design.name}.")
     rows = []
@@ -434,6 +435,7 @@ def _design_section(design, dpi, context=None) -> str:
     sections = [("iterations", lambda: _iterations_html(design, dpi, context.get("blocks", ()))),
                 ("verification", lambda: _verification_html(design, dpi)),
                 ("margins", lambda: _margins_html(design, dpi)),
+                ("worst case", lambda: worst_case_html(design)),
                 ("controller", lambda: _bode_html(design, dpi)),
                 ("simulation", lambda: _simulation_html(design, dpi, context)),
                 ("reduction", lambda: _hsv_html(design, dpi)),

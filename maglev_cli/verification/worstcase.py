@@ -319,15 +319,22 @@ def _real_destabilizing(M: ct.StateSpace, struct: BlockStructure, rows_u, cols_u
 
 
 def _gain_upper(M: np.ndarray, omega: np.ndarray, aug: BlockStructure, n_zu: int, start_low: float,
-                start_high: float, notes: list):
+                start_high: float, notes: list, prior: np.ndarray | None = None):
     """Skewed-mu bisection of the worst-case gain on the grid.
 
     Returns (bound, its frequency, the last level not certified, the certified level per frequency).
     """
     F = M.shape[-1]
     certified = np.full(F, np.inf)  # smallest level certified at each frequency
+    if prior is not None:
+        # mu_RP(omega) = beta < 1 certifies the gain below beta there: with M / beta every perturbation up to
+        # 1 / beta > 1 keeps the scaled gain below 1 (the main loop theorem), so only the frequencies with
+        # beta near the answer are evaluated at all
+        certified = np.where(prior < 1.0, prior, np.inf)
 
     def test(g: float, idx: np.ndarray) -> np.ndarray:
+        if not idx.size:
+            return np.ones(0, dtype=bool)
         Mh = M[..., idx].copy()
         Mh[n_zu:] /= g
         ok = mu_bounds(Mh, aug).upper < 1.0
@@ -494,8 +501,15 @@ def worst_case_analysis(
     M_aug = H[np.ix_(order[0], order[1])]
     rp = float(np.max(v.mu_upper))
     hi0 = rp if 0 < rp < 1 else 2.0 * nominal
+    # the verification's RP curve is the same test at level 1 when its performance part is one full block
+    # (a single performance block, full or 1 x 1)
+    pblocks = [structure.blocks[i] for i in perf]
+    prior = (np.asarray(v.mu_upper) if len(pblocks) == 1 and (pblocks[0].kind == "complex_full" or
+                                                               (pblocks[0].n_w == 1 and not pblocks[0].is_real))
+             and np.asarray(v.mu_upper).shape == omega.shape else None)
     if mu_up < 1.0:
-        upper, upper_omega, lo_level, certified = _gain_upper(M_aug, omega, aug, len(rows_u), nominal, hi0, notes)
+        upper, upper_omega, lo_level, certified = _gain_upper(M_aug, omega, aug, len(rows_u), nominal, hi0, notes,
+                                                              prior)
     else:  # mu_RS upper >= 1 somewhere: no finite bound; lower-bound candidates where the nominal gain peaks
         notes.append(f"mu_RS upper bound {mu_up:.4g} >= 1: the worst-case gain has no finite upper bound")
         upper, upper_omega, lo_level = np.inf, float("nan"), nominal
