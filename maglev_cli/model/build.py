@@ -74,12 +74,27 @@ def build_plant(spec: Spec) -> PlantModel:
     if len(names_out) != model.system.noutputs:
         raise SpecError("plant.outputs", f"{len(names_out)} names for {model.system.noutputs} plant outputs")
     model = replace(model, input_names=names_in, output_names=names_out)
+    if p.units is not None:
+        model = replace(model,
+                        input_units=_units(p.units.inputs, model.input_units, len(names_in), "plant.units.inputs"),
+                        output_units=_units(p.units.outputs, model.output_units, len(names_out), "plant.units.outputs"))
     if p.model is None and p.uncertain:
         lft = parametric_system(p, "plant", _uncertain_parameters(p), {
             k: v for k, v in p.nominal_values.items() if k not in p.uncertain})
         model = replace(model, interconnection_system=lft.system, interconnection_inputs=names_in,
                         interconnection_outputs=names_out, real_blocks=tuple(lft.blocks))
     return model
+
+
+def _units(given, default: tuple[str, ...], n: int, key: str) -> tuple[str, ...]:
+    """The spec's units of n signals: one text for all, a list of n, or (None) the model's own."""
+    if given is None:
+        return tuple(default)
+    if isinstance(given, str):
+        return (given,) * n
+    if len(given) != n:
+        raise SpecError(key, f"{len(given)} units for {n} signals; give one per signal or one text for all")
+    return tuple(given)
 
 
 def _uncertain_parameters(p) -> dict[str, UncertainParameter]:

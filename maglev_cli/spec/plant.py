@@ -60,6 +60,13 @@ PlantParameter = Annotated[
 ]
 
 
+class PlantUnitsSpec(StrictModel):
+    """Units of the plant's signals on plots and tables: one text per input/output, or one for all of them."""
+
+    inputs: str | list[str] | None = None
+    outputs: str | list[str] | None = None
+
+
 class PlantSpec(LTISpec):
     """The plant: an LTI form, or ``model`` naming a physical-model module with its ``parameters``.
 
@@ -74,6 +81,7 @@ class PlantSpec(LTISpec):
     uncertain_parameters: dict[str, UncertainParameterSpec] = Field(default_factory=dict)
     inputs: list[str] | None = None
     outputs: list[str] | None = None
+    units: PlantUnitsSpec | None = None  # e.g. {inputs: [A], outputs: [m]}; a model's own units by default
 
     @field_validator("parameters")
     @classmethod
