@@ -273,6 +273,10 @@ _FORM_CASES = {
     "zpk": ({"zpk": {"gain": "k", "zeros": ["-a"], "poles": ["-b", "-1±2j", "-b*a"]}},
             {"k": {"nominal": 3.0, "percent": 20}, "a": {"nominal": 5.0, "range": [4.0, 7.0]},
              "b": {"nominal": 10.0, "percent": 30}}),
+    # The beam paper's K1 (eq. 19, specs/beam.yaml): roots from 0.1 to 1247 rad/s, gain 7e9; one pole uncertain.
+    "zpk_eq19": ({"zpk": {"gain": "k", "zeros": [-84.4, -38.0, -35.0, -30.0, -18.0, -1.81, "-0.697±28.8j"],
+                          "poles": ["-p", -23.8, -0.10, "-603.7±466.9j", "-42.7±17.1j", "-0.397±28.1j"]}},
+                 {"k": {"nominal": -7.31e9, "percent": 10}, "p": {"nominal": 1247.0, "percent": 20}}),
     "corners": ({"corners": {"gain": "g", "zeros": ["wz"], "poles": ["wp", 1000.0]}, "factor": "g/2"},
                 {"g": {"nominal": 4.0, "percent": 10}, "wz": {"nominal": 20.0, "percent": 25},
                  "wp": {"nominal": 2.0, "range": [1.0, 3.0]}}),

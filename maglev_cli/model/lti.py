@@ -12,10 +12,10 @@ for every name the form is evaluated and realized as one of numbers
 parameters (:func:`parametric_system`) the form is realized with ``+ - * /``
 only, so the exact LFT extraction (:func:`maglev_cli.model.parametric.parametric_lft`)
 pulls the parameters out as real scalar blocks: ``ss`` and ``gain`` entry by
-entry, the SISO forms as ``num(s) / den(s)`` (products of the factors of
-``zpk`` and ``corners``) in controllable companion form, diagonally scaled by
-the balancing of its nominal ``A`` (a constant similarity, so the LFT stays
-exact). The LFT at the middle of the ranges is checked against the numeric
+entry, ``tf`` and ``second_order`` as ``num(s) / den(s)`` in controllable
+companion form, ``zpk`` and ``corners`` as a cascade of such sections of
+degree <= 2; then a diagonal state scaling from the nominal matrices (a
+constant similarity, so the LFT stays exact). The LFT at the middle of the ranges is checked against the numeric
 realization there (frequency response to 1e-6).
 """
 
@@ -273,9 +273,10 @@ def _check_center(lft: ParametricLft, reference: ct.StateSpace, key_path: str) -
     """The LFT at delta = 0 must have the numeric realization's frequency response."""
     got = systems.frequency_response(lft.center, _CHECK_OMEGA)
     ref = systems.frequency_response(reference, _CHECK_OMEGA)
-    err = np.abs(got - ref) / np.maximum(np.abs(ref), 1e-300 + np.abs(ref).max() * 1e-12)
-    if not float(err.max()) <= _CENTER_CHECK_RTOL:
-        raise SpecError(key_path, f"the uncertain realization differs from the numeric one by {float(err.max()):.2e} "
+    # Relative to the largest response on the grid (a relative error at each frequency blows up at a zero).
+    err = float(np.abs(got - ref).max() / max(np.abs(ref).max(), 1e-300))
+    if not err <= _CENTER_CHECK_RTOL:
+        raise SpecError(key_path, f"the uncertain realization differs from the numeric one by {err:.2e} "
                         "(relative) at the middle of the ranges; the companion form is ill-conditioned for this "
                         "system: write the plant as ss with the parameters in the matrices")
 
@@ -305,16 +306,12 @@ def _poly_mul(p: list, q: list) -> list:
     return out
 
 
-def _poly_of_roots(roots: list) -> list:
-    """prod(s - r): complex roots (numbers, in conjugate pairs) as real quadratics, expression roots as they are."""
-    poly: list = [1.0]
+def _factors_of_roots(roots: list) -> list[list]:
+    """The real factors of prod(s - r): [1, -2 Re r, |r|^2] per conjugate pair (numbers), [1, -r] per real root."""
+    factors: list[list] = []
     rest = [r for r in roots if isinstance(r, complex) and r.imag != 0]
-    for r in roots:
-        if isinstance(r, complex) and r.imag != 0:
-            continue
-        poly = _poly_mul(poly, [1.0, -(r.real if isinstance(r, complex) else r)])
     upper = [r for r in rest if r.imag > 0]
-    lower = sorted((r for r in rest if r.imag < 0), key=lambda r: (r.real, -r.imag))
+    lower = [r for r in rest if r.imag < 0]
     if len(upper) != len(lower):
         raise ModelError("complex roots must come in conjugate pairs")
     for r in upper:
@@ -322,31 +319,91 @@ def _poly_of_roots(roots: list) -> list:
         if abs(lower[k] - r.conjugate()) > 1e-9 * max(abs(r), 1.0):
             raise ModelError(f"complex root {r} has no conjugate partner")
         lower.pop(k)
-        poly = _poly_mul(poly, [1.0, -2.0 * r.real, abs(r) ** 2])
-    return poly
+        factors.append([1.0, -2.0 * r.real, abs(r) ** 2])
+    for r in roots:
+        if not (isinstance(r, complex) and r.imag != 0):
+            factors.append([1.0, -(r.real if isinstance(r, complex) else r)])
+    return factors
 
 
-def _siso_polynomials(form: LTISpec, ev: Callable[[str, Any], Any]) -> tuple[list, list]:
+def _sections(gain: Any, zero_factors: list[list], pole_factors: list[list]) -> list[tuple[list, list]]:
+    """Group the factors into proper sections num_k / den_k (each of degree <= 2), the gain on the first.
+
+    Quadratic zero factors go to quadratic pole factors first, then to two linear pole
+    factors multiplied together; linear zero factors fill what is left. A cascade of
+    such sections stays well scaled where one companion form of the whole polynomial
+    would not (the papers' weights and controllers have roots from 0.1 to 1e4 rad/s).
+    """
+    if sum(len(f) - 1 for f in zero_factors) > sum(len(f) - 1 for f in pole_factors):
+        raise ModelError(f"improper zero-pole-gain system (more zeros than poles)")
+    quad_p = [f for f in pole_factors if len(f) == 3]
+    lin_p = [f for f in pole_factors if len(f) == 2]
+    quad_z = [f for f in zero_factors if len(f) == 3]
+    lin_z = [f for f in zero_factors if len(f) == 2]
+    sections: list[tuple[list, list]] = []
+    while quad_z:
+        if quad_p:
+            den = quad_p.pop(0)
+        else:
+            den = _poly_mul(lin_p.pop(0), lin_p.pop(0))
+        sections.append((quad_z.pop(0), den))
+    for den in quad_p + lin_p:
+        num: list = [1.0]
+        while lin_z and len(num) < len(den):
+            num = _poly_mul(num, lin_z.pop(0))
+        sections.append((num, den))
+    if not sections:
+        sections.append(([1.0], [1.0]))
+    first_num, first_den = sections[0]
+    sections[0] = ([_mul(gain, c) for c in first_num], first_den)
+    return sections
+
+
+def _siso_sections(form: LTISpec, ev: Callable[[str, Any], Any]) -> list[tuple[list, list]]:
+    """The form as a cascade of sections num_k(s) / den_k(s) (tf, second_order: one section)."""
     if form.tf is not None:
-        return ([ev(f"tf.num[{i}]", x) for i, x in enumerate(form.tf.num)],
-                [ev(f"tf.den[{i}]", x) for i, x in enumerate(form.tf.den)])
+        return [([ev(f"tf.num[{i}]", x) for i, x in enumerate(form.tf.num)],
+                 [ev(f"tf.den[{i}]", x) for i, x in enumerate(form.tf.den)])]
     if form.zpk is not None:
         z = [ev(f"zpk.zeros[{i}]", x) for i, x in enumerate(form.zpk.zeros)]
         p = [ev(f"zpk.poles[{i}]", x) for i, x in enumerate(form.zpk.poles)]
-        num = [_mul(ev("zpk.gain", form.zpk.gain), c) for c in _poly_of_roots(z)]
-        return num, _poly_of_roots(p)
+        return _sections(ev("zpk.gain", form.zpk.gain), _factors_of_roots(z), _factors_of_roots(p))
     if form.corners is not None:
-        num: list = [ev("corners.gain", form.corners.gain)]
-        den: list = [1.0]
-        for i, x in enumerate(form.corners.zeros):
-            num = _poly_mul(num, [1.0 / ev(f"corners.zeros[{i}]", x), 1.0])
-        for i, x in enumerate(form.corners.poles):
-            den = _poly_mul(den, [1.0 / ev(f"corners.poles[{i}]", x), 1.0])
-        return num, den
+        # gain prod(1 + s/z) / prod(1 + s/p): factors [1/z, 1] (leading coefficients divide in the companion form)
+        zf = [[1.0 / ev(f"corners.zeros[{i}]", x), 1.0] for i, x in enumerate(form.corners.zeros)]
+        pf = [[1.0 / ev(f"corners.poles[{i}]", x), 1.0] for i, x in enumerate(form.corners.poles)]
+        return _sections(ev("corners.gain", form.corners.gain), zf, pf)
     so = form.second_order
     wn = ev("second_order.omega_n", so.omega_n)
     zeta = ev("second_order.zeta", so.zeta) if so.zeta is not None else so.damping
-    return [_mul(ev("second_order.gain", so.gain), wn * wn)], [1.0, 2.0 * zeta * wn, wn * wn]
+    return [([_mul(ev("second_order.gain", so.gain), wn * wn)], [1.0, 2.0 * zeta * wn, wn * wn])]
+
+
+def _matmul(X: list, Y: list) -> list:
+    inner = len(Y)
+    cols = len(Y[0]) if Y else 0
+    out = []
+    for row in X:
+        acc = []
+        for j in range(cols):
+            v: Any = 0.0
+            for k in range(inner):
+                v = _add(v, _mul(row[k], Y[k][j]))
+            acc.append(v)
+        out.append(acc)
+    return out
+
+
+def _series(first: tuple, second: tuple) -> tuple:
+    """second * first (first acts first): A = [A1 0; B2 C1 A2], B = [B1; B2 D1], C = [D2 C1, C2], D = D2 D1."""
+    A1, B1, C1, D1 = first
+    A2, B2, C2, D2 = second
+    n1, n2 = len(A1), len(A2)
+    B2C1 = _matmul(B2, C1) if n2 else []
+    A = [list(A1[i]) + [0.0] * n2 for i in range(n1)] + [list(B2C1[i]) + list(A2[i]) for i in range(n2)]
+    B = [list(r) for r in B1] + (_matmul(B2, D1) if n2 else [])
+    C = [list(a) + list(b) for a, b in zip(_matmul(D2, C1) if n1 else [[] for _ in D2], C2 if n2 else [[] for _ in D2])]
+    return A, B, C, _matmul(D2, D1)
 
 
 def _companion(num: list, den: list) -> tuple[list, list, list, list]:
@@ -396,7 +453,10 @@ def _matrices(form: LTISpec, key_path: str, values: Mapping[str, Any]) -> tuple[
                  if isinstance(form.gain, list) else [[ev("gain", form.gain)]])
             A, B, C = [], [], [[] for _ in D]
         else:
-            A, B, C, D = _companion(*_siso_polynomials(form, ev))
+            A, B, C, D = None, None, None, None
+            for num, den in _siso_sections(form, ev):
+                sec = _companion(num, den)
+                A, B, C, D = sec if A is None else _series((A, B, C, D), sec)
     except ZeroDivisionError:
         raise SpecError(key_path, f"a corner frequency or leading coefficient is zero at {dict(values)}") from None
     except ModelError as exc:
