@@ -409,6 +409,7 @@ class ReferenceResult:
     controller_output_names: tuple[str, ...] = ()
     margins: Mapping[str, MarginsResult] = field(default_factory=dict)  # by level (full, discrete)
     margin_notes: tuple[str, ...] = ()  # why a level has no margins
+    worst_case: Mapping[str, WorstCaseResult] = field(default_factory=dict)  # by level (full, discrete)
 
 
 @dataclass(frozen=True)

@@ -126,3 +126,26 @@ def test_close_perturbation_matches_constant_lft():
     # a = 1 + 2 * 0.5 = 2, closed loop pole -(2 + 2) = -4, DC gain 1/4
     assert np.allclose(np.linalg.eigvals(cl.A), [-4.0])
     assert frequency_response(cl, np.array([0.0]))[0, 0, 0].real == pytest.approx(0.25)
+
+
+def test_beam_reference_worst_case_brackets_sampling():
+    """The beam paper's K2 (eq. 21): one complex additive block, so the sampled worst case is nearly exact."""
+    from maglev_cli.model.build import build_generalized_plant, build_plant
+    from maglev_cli.pipeline.design import analyze_reference
+    from maglev_cli.spec import load_spec
+
+    spec, _ = load_spec("specs/beam.yaml")
+    plant = build_plant(spec)
+    gp = build_generalized_plant(spec, plant)
+    r = analyze_reference(spec, "K2", gp)
+    assert set(r.worst_case) == {"full", "discrete"}
+    w = r.worst_case["full"]
+    assert w.margin_lower == 1.0 / float(np.max(r.verification.rs_upper))
+    # dense sampling, and denser around the peak (lightly damped beam modes near 28 rad/s)
+    omega = np.sort(np.concatenate([np.logspace(-1, 4, 4000), w.gain_omega * np.linspace(0.95, 1.05, 4001)]))
+    H = frequency_response(closed_loop(gp, r.controller), omega)
+    theta = np.exp(1j * np.linspace(0, 2 * np.pi, 721))[:, None]
+    Fu = H[1, 1][None] + H[1, 0][None] * theta * H[0, 1][None] / (1 - H[0, 0][None] * theta)
+    sampled = float(np.abs(Fu).max())
+    assert w.gain_lower <= sampled * (1 + 1e-3) and sampled <= w.gain_upper * (1 + 1e-3)
+    assert w.gain_upper <= 1.03 * w.gain_lower

@@ -246,6 +246,8 @@ def _write_reference(group: h5py.Group, r: ReferenceResult) -> None:
         write_verification(group.create_group(f"{L.VERIFICATION}/discrete"), r.discrete_verification)
     for level, m in r.margins.items():
         write_margins(group.create_group(f"{MARGINS}/{level}"), m)
+    for level, w in getattr(r, "worst_case", {}).items():
+        write_worst_case(group.create_group(f"{WORST_CASE}/{level}"), w, summary_line(w))
     if r.margin_notes:
         group.attrs[L.MESSAGES] = np.array(r.margin_notes, dtype=h5py.string_dtype())
 

@@ -217,31 +217,17 @@ def parameter_ranges(spec: Spec, plant: PlantModel) -> dict[str, UncertainParame
     return out
 
 
-def _level_closed_loop(gp: GeneralizedPlant, design, plant: PlantModel, result: DesignResult,
-                       level: str) -> ct.StateSpace | None:
-    """``F_l(P, K)`` of one level (the sampled-data loop for the discrete controller)."""
-    K = {"full": result.controller, "reduced": result.reduced, "discrete": result.discrete}.get(level)
-    if K is None:
-        return None
-    if not METHODS[design.method].uses_interconnection:
-        K = loop_shaping_controller(gp, plant.system, K, result.two_dof)
-    if level == "discrete":
-        return lower_lft(discrete_generalized_plant(gp, float(K.dt)), K, gp.n_y, gp.n_u)
-    return closed_loop(gp, K)
-
-
-def _worst_case_stage(spec: Spec, design, gp: GeneralizedPlant, plant: PlantModel, result: DesignResult,
-                      progress: Progress) -> DesignResult:
-    """Worst-case analysis of every verified level; what cannot be computed becomes a message."""
-    ranges = parameter_ranges(spec, plant)
+def _worst_cases(gp: GeneralizedPlant, levels, ranges, progress: Progress):
+    """Worst-case analysis of each ``level: (K_gp, verification)``; what cannot be computed becomes a note."""
     out, notes = {}, []
-    for level, v in result.verification.items():
-        if not v.closed_loop_stable:
+    for level, (K, v) in levels.items():
+        if K is None or v is None or not v.closed_loop_stable:
             continue
         try:
-            M = _level_closed_loop(gp, design, plant, result, level)
-            if M is None:
-                continue
+            if level == "discrete":
+                M = lower_lft(discrete_generalized_plant(gp, float(K.dt)), K, gp.n_y, gp.n_u)
+            else:
+                M = closed_loop(gp, K)
             w = worst_case_analysis(M, gp.structure, gp.performance_blocks, v, ranges)
         except MaglevError as exc:
             notes.append(f"worst-case analysis ({level}) not computed: {exc}")
@@ -249,6 +235,22 @@ def _worst_case_stage(spec: Spec, design, gp: GeneralizedPlant, plant: PlantMode
             continue
         out[level] = w
         progress(f"  worst case ({level}): {summary_line(w)}")
+    return out, notes
+
+
+def _worst_case_stage(spec: Spec, design, gp: GeneralizedPlant, plant: PlantModel, result: DesignResult,
+                      progress: Progress) -> DesignResult:
+    """Worst-case analysis of every verified level (a loop-shaping controller through its feedback part)."""
+    levels = {}
+    for level, v in result.verification.items():
+        K = {"full": result.controller, "reduced": result.reduced, "discrete": result.discrete}.get(level)
+        if K is not None and not METHODS[design.method].uses_interconnection:
+            try:
+                K = loop_shaping_controller(gp, plant.system, K, result.two_dof)
+            except MaglevError:
+                continue  # not verified by mu either (the design's message says why)
+        levels[level] = (K, v)
+    out, notes = _worst_cases(gp, levels, parameter_ranges(spec, plant), progress)
     return replace(result, worst_case=out, messages=tuple(result.messages) + tuple(notes))
 
 
@@ -304,6 +306,11 @@ def analyze_reference(spec: Spec, name: str, gp: GeneralizedPlant) -> ReferenceR
     margins, notes = design_margins(plant.system, {"full": K, "discrete": result.discrete}, False,
                                     plant.input_names, plant.output_names)
     result = replace(result, margins=margins, margin_notes=tuple(notes))
+    if gp.structure is not None:
+        worst, wnotes = _worst_cases(gp, {"full": (K, result.verification),
+                                          "discrete": (result.discrete, result.discrete_verification)},
+                                     parameter_ranges(spec, plant), quiet)
+        result = replace(result, worst_case=worst, margin_notes=result.margin_notes + tuple(wnotes))
     for study in applicable(spec):
         result = study.run_reference(spec, result)
     return result

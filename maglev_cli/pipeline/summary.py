@@ -79,7 +79,7 @@ def verdict_lines(run: RunResult) -> list[str]:
 
 
 def worst_case_lines(run: RunResult) -> list[str]:
-    """One line per design and verified level: the worst-case analysis in words.
+    """One line per design (and reference) and verified level: the worst-case analysis in words.
 
     Parameters
     ----------
@@ -91,7 +91,8 @@ def worst_case_lines(run: RunResult) -> list[str]:
     list of str
         E.g. ``dk (full): tolerates 135 % of the modelled uncertainty (...); worst-case gain 0.82-0.84 ...``.
     """
-    return [f"{d.name} ({level}): {summary_line(w)}" for d in run.designs for level, w in d.worst_case.items()]
+    return [f"{d.name} ({level}): {summary_line(w)}" for d in (*run.designs, *run.references)
+            for level, w in d.worst_case.items()]
 
 
 def run_passed(run: RunResult) -> bool:

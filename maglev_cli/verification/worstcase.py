@@ -559,11 +559,22 @@ def worst_case_analysis(
         gain, peak = hinf_norm(cl)
         if gain > best_gain:
             best_gain, best_delta, best_omega = gain, delta, peak
+    if np.isfinite(upper) and best_gain > upper * (1 + 1e-6) and best_omega == best_omega:
+        # the worst perturbation peaks between grid points: certify the bound there too
+        extra = best_omega * np.array([0.99, 0.997, 1.0, 1.003, 1.01])
+        extra = extra[(extra > 0) & ((dt is None) | (extra < np.pi / (dt or 1.0)))]
+        if extra.size:
+            He = frequency_response(closed_loop_system, extra)[np.ix_(order[0], order[1])]
+            up_e, om_e, _, _ = _gain_upper(He, extra, aug, len(rows_u), best_gain, best_gain * 1.02, notes)
+            if up_e > upper:
+                upper, upper_omega = up_e, om_e
+                notes.append(f"the worst perturbation peaks between grid points ({best_omega:.4g} rad/s): the upper "
+                             "bound is certified there too")
     result.update(gain_lower=float(best_gain), gain_upper=float(max(upper, best_gain)), gain_omega=best_omega,
                   gain_upper_omega=upper_omega, worst=_entries(unc_struct, best_delta, parameters))
     if best_gain > upper * (1 + 1e-6):
-        notes.append(f"the worst perturbation's peak gain {best_gain:.4g} lies above the grid's upper bound "
-                     f"{upper:.4g} (between grid points): the upper bound is raised to it")
+        notes.append(f"the worst perturbation's peak gain {best_gain:.4g} lies above the upper bound {upper:.4g} "
+                     "certified on the grid: the upper bound shown is raised to it")
     return WorstCaseResult(**result, notes=tuple(notes))
 
 
