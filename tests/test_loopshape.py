@@ -362,3 +362,38 @@ def test_implemented_reduction_refusals(stage_eq25):
         reduce_loop_shaping(r1, "balanced_residualization", 10, part="whole")
     red = reduce_loop_shaping(r1, "balanced_residualization", 10, part="implemented")  # one DOF: u = K e
     assert red.controller.nstates == 10 and _z_step(G, red.controller, False)["stable"]
+
+
+# ----------------------------------------------------------------------------- integrators through a spec
+
+INTEGRATOR_SPEC = """
+name: integrator
+plant: {tf: {num: [4.0], den: [1.0, 0.0, -4.0]}, inputs: [u], outputs: [y]}
+systems:
+  W1: {zpk: {gain: 2.0, zeros: [-2.0], poles: [0.0]}}      # integral action kept as an integrator
+  Mo: {second_order: {omega_n: 5.0, overshoot: 1.0e-3}}
+designs:
+  ls: {method: loop_shaping, W1: W1, reduce: {method: balanced_residualization, order: 2}, discretize: {dt: 1.0e-3}}
+  ls2: {method: loop_shaping_2dof, W1: W1, Mo: Mo, rho: 1.0, discretize: {dt: 1.0e-3}}
+simulation: {t_final: 10.0, reference: [1.0], controllers: [full, reduced, discrete]}
+"""
+
+
+def test_integrator_weight_through_the_pipeline():
+    """A spec's W1 = 2 (s + 2) / s for loop shaping: designed, reduced, discretized (Tustin maps the integrator to
+    z = 1), simulated with zero steady-state error; the same weight in an H-infinity interconnection stays refused."""
+    from maglev_cli.errors import SpecError
+    from maglev_cli.model.build import build_systems
+    from maglev_cli.pipeline.run import run_spec
+    from maglev_cli.spec import parse_spec
+
+    run = run_spec(parse_spec(INTEGRATOR_SPEC), INTEGRATOR_SPEC)
+    for d in run.designs:
+        assert d.discrete is not None
+        assert np.max(np.abs(np.linalg.eigvals(np.asarray(d.discrete.A)))) == pytest.approx(1.0, abs=1e-12)
+        for sim in d.simulations.values():
+            assert sim.attrs["stable"] and sim.attrs["final_value"] == pytest.approx(1.0, abs=1e-6)
+    other = INTEGRATOR_SPEC.replace("W1: W1, reduce", "W1: Mo, reduce").replace("W1: W1, Mo", "W1: Mo, Mo")
+    with pytest.raises(SpecError, match="e.g. s \\+ 1e-4") as info:
+        build_systems(parse_spec(other))
+    assert info.value.key_path == "systems.W1"

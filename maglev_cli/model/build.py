@@ -14,6 +14,7 @@ from dataclasses import replace
 from typing import Mapping
 
 import control as ct
+import numpy as np
 
 from maglev_cli.errors import ModelError, SpecError
 from maglev_cli.model.dynamic_uncertainty import wire_dynamic_uncertainty
@@ -138,6 +139,8 @@ def build_systems(
     """
     entries = dict(spec.systems)
     entries.update(overrides or {})
+    # loop shaping takes integrators in its weights (synthesis/loopshape.py); every other use refuses them
+    shaping = {getattr(d, k, None) for d in spec.designs.values() if d.family == "loop_shaping" for k in ("W1", "W2")}
     # Weights may use the plant's numeric parameters; an uncertain one has no single value for a weight.
     uncertain = set(spec.plant.uncertain) if spec.plant.model is None else set()
     values = {k: v for k, v in spec.plant.nominal_values.items() if k not in uncertain} \
@@ -150,10 +153,18 @@ def build_systems(
             raise SpecError(where, f"uses the uncertain plant parameter {used[0]!r}; a weight or filter is fixed: "
                             "give it numbers or certain parameters")
         sys = lti_system(form, where, values)
-        if sys.nstates and not is_stable(sys, margin=0.0):
-            raise SpecError(where, "has a pole in the closed right half plane; weights and filters must be stable")
+        if sys.nstates and not is_stable(sys, margin=0.0) and not (name in shaping and _axis_at_worst(sys)):
+            raise SpecError(where, "has a pole in the closed right half plane; weights and filters must be stable "
+                            "(integrators are accepted in a loop-shaping design's W1/W2; elsewhere move the pole "
+                            "into the left half plane, e.g. s + 1e-4)")
         out[name] = sys
     return out
+
+
+def _axis_at_worst(sys: ct.StateSpace) -> bool:
+    """No pole right of the imaginary axis (poles on it, to 1e-9 relative, allowed)."""
+    poles = np.linalg.eigvals(np.asarray(sys.A, dtype=float))
+    return bool(np.all(poles.real <= 1e-9 * np.maximum(1.0, np.abs(poles))))
 
 
 def design_system_overrides(spec: Spec, design_key: str | None, filter_update: Mapping[str, float] | None = None) -> dict:

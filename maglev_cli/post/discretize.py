@@ -168,6 +168,8 @@ def tustin(sys, dt: float, prewarp_omega: float | None = None) -> control.StateS
     if prewarp_omega is None:
         c = 2.0 / dt
         check_omega = np.array([0.0, 1e-3 * np.pi / dt, 0.1 * np.pi / dt])
+        if A.size and np.min(np.abs(np.linalg.eigvals(A))) <= 1e-12 * max(1.0, np.linalg.norm(A, 1)):
+            check_omega = check_omega[1:]  # an integrator (loop-shaping weight): no finite response at s = 0
     else:
         wp = float(prewarp_omega)
         if not (0 < wp < np.pi / dt):
