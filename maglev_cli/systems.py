@@ -19,8 +19,10 @@ time, ``dt > 0`` discrete with that sample time in seconds.
 
 python-control's own ``frequency_response`` is per-system and returns
 (out, in, freq) too, but evaluates through a general path that is slow for
-the thousands of points a mu analysis needs; the batched solve here costs one
-LU per frequency on a (F, n, n) stack.
+the thousands of points a mu analysis needs. Here small systems take one LU
+per frequency on a (F, n, n) stack; larger ones are reduced once to real
+Schur form and solved on it in O(n^2) per frequency, batched (see
+``_schur_response`` for why that form and not Hessenberg or modal).
 """
 
 from __future__ import annotations
@@ -323,7 +325,11 @@ def response_at(A, B, C, D, s) -> np.ndarray:
     """``C (s I - A)^-1 B + D`` at every complex point of ``s``, as (outputs, inputs, len(s)).
 
     The one batched evaluation every module uses (continuous: ``s = j omega``;
-    discrete: ``s = z = exp(j omega dt)``): a stacked solve of ``(s I - A) X = B``.
+    discrete: ``s = z = exp(j omega dt)``). Small problems (at most
+    ``_DENSE_MAX_ORDER`` states, or fewer than ``_DENSE_MAX_POINTS`` points)
+    take a stacked dense solve of ``(s I - A) X = B``; larger ones are reduced
+    once to real Schur form and solved on it in O(n^2) per point
+    (:func:`_schur_response`).
 
     Parameters
     ----------
@@ -342,9 +348,82 @@ def response_at(A, B, C, D, s) -> np.ndarray:
     n = A.shape[0]
     if n == 0:
         return np.repeat(D[:, :, None].astype(complex), s.size, axis=2)
+    if n <= _DENSE_MAX_ORDER or s.size < _DENSE_MAX_POINTS:
+        return _dense_response(A, B, C, D, s)
+    return _schur_response(A, B, C, D, s)
+
+
+# Below these sizes the stacked dense LU is as fast as the Schur route (whose reduction costs about
+# 25 n^3 once, the price of some 75 dense solves); the beam's, ball's and stage's loops stay on it.
+_DENSE_MAX_ORDER = 48
+_DENSE_MAX_POINTS = 64
+# Diagonal blocks of the blocked back substitution; work per point ~ n b^2 / 3 for the blocks against
+# n^2 m / 2 for the (shared, BLAS-3) off-diagonal updates.
+_SCHUR_BLOCK = 32
+# Complex entries of the (n, points, m) work array per chunk of points (16 bytes each: 32 MiB).
+_CHUNK_ENTRIES = 2_000_000
+
+
+def _dense_response(A, B, C, D, s):
+    """Stacked LU of ``(s_k I - A)``, one per point: O(n^3) per point, exact reference for the tests."""
+    n = A.shape[0]
     lhs = s[:, None, None] * np.eye(n)[None] - A[None]
     X = np.linalg.solve(lhs, np.broadcast_to(B.astype(complex), (s.size,) + B.shape))
     return np.moveaxis(C[None] @ X + D[None], 0, -1)
+
+
+def _schur_response(A, B, C, D, s):
+    """Frequency response on the real Schur form of ``A``, batched over the points.
+
+    ``A`` is balanced (a diagonal similarity by powers of two, LAPACK gebal: exact, and it keeps
+    the orthogonal reduction's backward error relative to each entry's own scale on graded plants
+    such as the beam's, which mixes 1e-7 and 1e9), then ``A = Q T Q^T`` with T quasi upper
+    triangular (``scipy.linalg.schur``, LAPACK dgees: backward stable, unlike a modal form whose
+    accuracy depends on the eigenvector condition). ``(s I - T) X = Q^T B`` is solved by block back
+    substitution: the off-diagonal blocks of ``s I - T`` do not depend on s, so their updates are
+    one real matrix product for all points at once; only the small diagonal blocks (size
+    ``_SCHUR_BLOCK``, never splitting a 2x2 bump) are solved per point by a stacked LU. Why not a
+    Hessenberg form: its solves need an LU per point that touches the whole O(n^2) matrix in a
+    Python-level loop of n steps, while the triangular form lets the shared part run as BLAS-3. When
+    the system has fewer outputs than inputs the dual (transpose) is evaluated. Cost: ~25 n^3 once,
+    then ~n^2 min(m, p) per point instead of n^3 / 3.
+    """
+    p, m = D.shape
+    if p < m:
+        return np.swapaxes(_schur_response(A.T, C.T, B.T, D.T, s), 0, 1)
+    n = A.shape[0]
+    Ab, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+    Bb = B / scale[:, None]
+    Cb = C * scale[None, :]
+    T, Q = scipy.linalg.schur(Ab, output="real")
+    Bt = Q.T @ Bb
+    Ct = Cb @ Q
+    # Block boundaries; a boundary inside a 2x2 bump (T[k, k-1] != 0) moves one row down.
+    edges = [0]
+    while edges[-1] < n:
+        e = min(edges[-1] + _SCHUR_BLOCK, n)
+        if e < n and T[e, e - 1] != 0.0:
+            e += 1
+        edges.append(e)
+    out = np.empty((p, m, s.size), dtype=complex)
+    chunk = max(1, _CHUNK_ENTRIES // max(n * m, 1))
+    for lo in range(0, s.size, chunk):
+        sk = s[lo : lo + chunk]
+        F = sk.size
+        X = np.empty((n, F, m), dtype=complex)
+        # Real view (n, 2 F m): a real matrix times the interleaved real/imaginary parts is one real GEMM.
+        Xr = X.reshape(n, F * m).view(float)
+        for i in range(len(edges) - 2, -1, -1):
+            a, b = edges[i], edges[i + 1]
+            rhs = np.empty((b - a, F, m), dtype=complex)
+            rhs[:] = Bt[a:b, None, :]
+            if b < n:
+                rhs.reshape(b - a, F * m).view(float)[:] += T[a:b, b:] @ Xr[b:]
+            blk = sk[:, None, None] * np.eye(b - a)[None] - T[a:b, a:b][None]
+            X[a:b] = np.moveaxis(np.linalg.solve(blk, np.moveaxis(rhs, 0, 1)), 1, 0)
+        H = (Ct @ Xr).view(complex).reshape(p, F, m)
+        out[:, :, lo : lo + F] = np.moveaxis(H, 1, 2) + D[:, :, None]
+    return out
 
 
 def sigma_max(H_omega: np.ndarray) -> np.ndarray:
