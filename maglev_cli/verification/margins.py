@@ -285,8 +285,20 @@ def loop_margins(G: ct.StateSpace, K: ct.StateSpace, input_names=(), output_name
         Lsys = _loop_system(G, K, point)
         n = Lsys.ninputs
 
-        def L_of(w, Lsys=Lsys):
-            return _response(Lsys, w)
+        cache: dict = {}
+
+        def L_of(w, Lsys=Lsys, cache=cache):
+            # every channel's loop-at-a-time and disk curve evaluate the whole grid again: keep those
+            # responses (the loop's frequency response is most of the cost); single points are not kept
+            w = np.asarray(w, dtype=float)
+            if w.size < 8:
+                return _response(Lsys, w)
+            key = w.tobytes()
+            if key not in cache:
+                if len(cache) > 16:
+                    cache.clear()
+                cache[key] = _response(Lsys, w)
+            return cache[key]
 
         for i in range(n):
             def l_of(w, i=i, L_of=L_of):
