@@ -148,10 +148,14 @@ def test_integrator_weight_textbook_example_9_3_design():
     assert r2.closed_loop_max_real_pole < 0 and r2.closed_loop_norm <= r2.gamma * (1 + 1e-6)
     s2 = simulate_loop(G, r2.controller, reference=np.ones(1), two_dof=True, t_final=10.0, n_points=2000)
     assert s2.attrs["stable"] and s2.attrs["final_value"] == pytest.approx(1.0, abs=1e-9)
-    # a closed-loop reduction keeps the integrator whole (part shaped: W1 stays outside)
+    # reductions keep the integrator whole: part shaped (W1 outside), and part implemented (split off, the stable
+    # part balanced with the closed-loop weights)
     assert reduce_loop_shaping(r2, "balanced_residualization", 2).closed_loop_max_real_pole < 0
-    with pytest.raises(ReductionError, match="part 'shaped'"):
-        reduce_loop_shaping(r2, "balanced_residualization", 2, part="implemented")
+    red = reduce_loop_shaping(r2, "balanced_residualization", 3, part="implemented")
+    assert red.controller.nstates == 3 and red.core.n_unstable == 1 and red.closed_loop_max_real_pole < 0
+    assert np.min(np.abs(np.linalg.eigvals(np.asarray(red.controller.A)))) < 1e-9
+    s3 = simulate_loop(G, red.controller, reference=np.ones(1), two_dof=True, t_final=10.0, n_points=2000)
+    assert s3.attrs["stable"] and s3.attrs["final_value"] == pytest.approx(1.0, abs=1e-9)
 
 
 def test_integrator_weights_and_plants_are_accepted_on_both_sides():

@@ -36,9 +36,10 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
+import scipy.linalg as sla
 
 from maglev_cli.errors import ReductionError, SynthesisError
-from maglev_cli.post.reduce import ReductionResult, _lyap_factor, _split_separated, reduce_system
+from maglev_cli.post.reduce import ReductionResult, _lyap_factor, _scale_and_split, _split_separated, reduce_system
 from maglev_cli.synthesis.loopshape import _assemble_2dof, _balance, _prefilter_scaling
 from maglev_cli.systems import (abcd, frequency_response, lower_lft, max_real_pole, negative_feedback, poles_of,
     sigma_max, state_space)
@@ -207,9 +208,10 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
     Raises
     ------
     ReductionError
-        Hankel-norm method (no weighted form here), an unstable controller or loop (the weights need a
-        stable ``K``), an order that splits equal weighted Hankel singular values, a singular residualized
-        block, or a reduced controller that does not stabilize the plant.
+        Hankel-norm method (no weighted form here), an unstable design loop, an order below the number of
+        the controller's poles with ``Re >= 0`` (weight integrators: kept whole, the stable part is reduced),
+        an order that splits equal weighted Hankel singular values, a singular residualized block, or a
+        reduced controller that does not stabilize the plant.
     """
     if method not in ("balanced_residualization", "balanced_truncation"):
         raise ReductionError(
@@ -218,16 +220,20 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
         )
     G, K0 = design.plant, _implemented(design)
     K = _balance(state_space(*abcd(K0)))
-    Ak, Bk, Ck, Dk = abcd(K)
-    nk = Ak.shape[0]
+    nk = K.nstates
     if int(order) < 1 or int(order) > nk:
         raise ReductionError(f"requested order {order} must lie between 1 and the controller's {nk} states")
-    if nk and np.max(poles_of(K).real) >= 0:
-        raise ReductionError(
-            f"the implemented controller has a pole at Re = {np.max(poles_of(K).real):.3g} (an integrator of a weight, "
-            "or an unstable controller), which closed-loop weighted balancing cannot take: use reduce part 'shaped' "
-            "(the weights stay outside, an unstable part is kept whole), or move the weight's pole to s = -1e-4"
-        )
+    # K = gain (stable + unstable): an integrator of a weight (or any pole with Re >= -tiny) is kept whole,
+    # as reduce_system does; only the stable part is balanced with the weights
+    sc = _scale_and_split(*abcd(K))
+    As, Bs, Cs, Ds = sc.stable
+    Bs, Cs, Ds = Bs * sc.beta, Cs * sc.gamma, Ds * sc.gain
+    Au, Bu, Cu = sc.unstable
+    Bu, Cu = Bu * sc.beta, Cu * sc.gamma
+    nu, ns = Au.shape[0], As.shape[0]
+    if int(order) < nu:
+        raise ReductionError(f"requested order {order} is below the controller's {nu} poles with Re >= 0 "
+                             f"(integrators of the weights), which are kept whole: choose at least {nu}")
     Er, Ey = _input_maps(design)
     p, m = G.noutputs, G.ninputs
     nv = Er.shape[0]
@@ -236,19 +242,19 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
         raise ReductionError(f"the design's own loop is not stable (pole with Re = {max_real_pole(T):.3g})")
     At, Bt, Ct, Dt = abcd(T)
     # V: [r; d] -> v (rows p: of T); W: d -> y (rows :p, columns p:)
-    S = _cascade_factor_rows(At, Bt, Ct[p:], Dt[p:], Ak, Bk)  # P_K = S S'
-    R = _cascade_factor_rows(At.T, Ct[:p].T, Bt[:, p:].T, Dt[:p, p:].T, Ak.T, Ck.T).T  # Q_K = R' R
+    S = _cascade_factor_rows(At, Bt, Ct[p:], Dt[p:], As, Bs)  # P = S S' of the stable part
+    R = _cascade_factor_rows(At.T, Ct[:p].T, Bt[:, p:].T, Dt[:p, p:].T, As.T, Cs.T).T  # Q = R' R
     U, hsv, Vt = np.linalg.svd(R @ S)
-    hsv = hsv[:nk]
+    hsv = hsv[:ns]
     nmin = int(np.sum(hsv > WEIGHTED_MINIMAL_TOL * hsv[0])) if hsv.size and hsv[0] > 0 else 0
-    k = min(int(order), nmin)
+    k = min(int(order) - nu, nmin)
     _split_separated(hsv[:nmin], k)
     w = 1.0 / np.sqrt(hsv[:nmin])
     Tr = (S @ Vt.T[:, :nmin]) * w[None, :]
     Tl = (U[:, :nmin].T @ R) * w[:, None]
-    Ab, Bb, Cb = Tl @ Ak @ Tr, Tl @ Bk, Ck @ Tr
+    Ab, Bb, Cb = Tl @ As @ Tr, Tl @ Bs, Cs @ Tr
     if method == "balanced_truncation":
-        Ar, Br, Cr, Dr = Ab[:k, :k], Bb[:k], Cb[:, :k], Dk
+        Ar, Br, Cr, Dr = Ab[:k, :k], Bb[:k], Cb[:, :k], Ds
     else:
         A22 = Ab[k:, k:]
         if A22.size and not np.linalg.cond(A22) < RESIDUALIZATION_COND:
@@ -258,16 +264,16 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
         Ar = Ab[:k, :k] - Ab[:k, k:] @ sol[:, :k]
         Br = Bb[:k] - Ab[:k, k:] @ sol[:, k:]
         Cr = Cb[:, :k] - Cb[:, k:] @ sol[:, :k]
-        Dr = Dk - Cb[:, k:] @ sol[:, k:]
+        Dr = Ds - Cb[:, k:] @ sol[:, k:]
     if not np.all(np.isfinite(np.hstack([Ar, Br]))) or not np.all(np.isfinite(np.hstack([Cr, Dr]))):
         raise ReductionError(f"{method} of the implemented controller to order {k} gave non-finite matrices")
-    Kr = _balance(state_space(Ar, Br, Cr, Dr))
+    Kr = _balance(state_space(sla.block_diag(Ar, Au), np.vstack([Br, Bu]), np.hstack([Cr, Cu]), Dr))
     Kr = ct.ss(*abcd(Kr), inputs=list(K0.input_labels), outputs=list(K0.output_labels))
     Tr_loop = _closed_loop(G, Kr, Er, Ey)
     worst = max_real_pole(Tr_loop)
     if not worst < 0:
         raise ReductionError(
-            f"the {method} (closed-loop weighted) controller of order {k} destabilizes the loop "
+            f"the {method} (closed-loop weighted) controller of order {k + nu} destabilizes the loop "
             f"(closed-loop pole with Re = {worst:.4g}); choose a higher order (weighted Hankel singular values: "
             f"{', '.join(f'{v:.3g}' for v in hsv[:min(nmin, k + 3)])})"
         )
@@ -277,11 +283,11 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
     omega = np.logspace(np.log10(max(poles.min(), 1e-8)) - 1, np.log10(poles.max()) + 1, 400)
     H, Hr = frequency_response(T, omega)[:p], frequency_response(Tr_loop, omega)[:p]
     cl_err = float(sigma_max(H - Hr).max() / max(sigma_max(H).max(), 1e-300))
-    err_k = frequency_response(ct.parallel(K, -state_space(*abcd(Kr))), omega)
+    err_k = frequency_response(ct.parallel(state_space(As, Bs, Cs, Ds), -state_space(Ar, Br, Cr, Dr)), omega)
     Wf = frequency_response(T, omega)[:p, p:]
     Vf = frequency_response(T, omega)[p:]
     weighted = float(np.max(np.linalg.norm(np.einsum("ijf,jkf,klf->fil", Wf, err_k, Vf), ord=2, axis=(1, 2))))
-    core = ReductionResult(system=Kr, method=method, order=int(Kr.nstates), hsv=hsv, n_unstable=0,
+    core = ReductionResult(system=Kr, method=method, order=int(Kr.nstates), hsv=hsv, n_unstable=nu,
                            error_bound=None, error_lower_bound=float(hsv[k]) if k < hsv.size else 0.0,
                            error_on_grid=weighted, closed_loop_max_real=float(worst))
     return ReducedLoopShapingResult(Kr, core, None, float(worst), part="implemented", closed_loop_error=cl_err)
