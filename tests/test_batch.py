@@ -156,3 +156,21 @@ def test_jobs_2_gives_the_serial_numbers(serial_batch):
         else:
             assert math.isclose(par[key], value, rel_tol=1e-10, abs_tol=1e-300), (key, value, par[key])
     assert (out / "small_a" / "report.html").is_file() and (out / "small_b" / "small_b.h5").is_file()
+
+
+def test_designs_of_one_spec_run_in_parallel_with_the_serial_numbers(serial_batch):
+    """One spec, --jobs 2: its two designs go to the two workers; the numbers are the serial run's."""
+    tmp, (a, _), _, _ = serial_batch
+    out = tmp / "out_designs"
+    result = runner.invoke(app, ["design", str(a), "--out", str(out), "--jobs", "2", "--summary", str(tmp / "s3.json")])
+    assert result.exit_code == 3, result.output
+    assert "2 designs on 2 local processes" in result.output
+    serial = {k: v for k, v in _numbers(json.loads((tmp / "s.json").read_text())).items() if "small_a" in k}
+    par = _numbers(json.loads((tmp / "s3.json").read_text()))
+    assert serial.keys() == par.keys() and len(serial) > 5
+    for key, value in serial.items():
+        if value is None:
+            assert par[key] is None, key
+        else:
+            assert math.isclose(par[key], value, rel_tol=1e-10, abs_tol=1e-300), (key, value, par[key])
+    assert (out / "small_a" / "small_a.h5").is_file()

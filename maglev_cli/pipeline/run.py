@@ -17,6 +17,7 @@ from maglev_cli.model.build import build_generalized_plant, build_plant, build_s
 from maglev_cli.pipeline.design import analyze_reference, run_design
 from maglev_cli.pipeline.report import write_report
 from maglev_cli.pipeline.montecarlo import monte_carlo_stage
+from maglev_cli.pipeline.runners import SerialRunner
 from maglev_cli.pipeline.sweep import run_sweep
 from maglev_cli.errors import MaglevError, SpecError
 from maglev_cli.pipeline.checks import check_against_plant, check_against_structure
@@ -62,23 +63,32 @@ def run_spec(spec: Spec, spec_text: str, progress: Progress = quiet, runner=None
     check_against_structure(spec, gp_shared)
     designs = []
     failures: dict[str, str] = {}
-    for name, d in spec.designs.items():
-        t0 = time.perf_counter()
-        try:
-            own = d.systems or getattr(d, "r", None) is not None
-            gp = build_generalized_plant(spec, plant, name) if own and spec.interconnection else gp_shared
-            result = run_design(spec, name, gp, plant, progress)
-            if spec.monte_carlo is not None:  # sampled uncertainty, on the same runner as the sweeps
-                result = monte_carlo_stage(spec, result, gp, runner, progress)
-            designs.append(result)
-        except SpecError:
-            raise  # bad input: the whole spec is refused, nothing is written
-        except Exception as exc:  # noqa: BLE001 - each design fails on its own (library errors included)
-            if len(spec.designs) == 1 and not spec.references:
-                raise
-            failures[name] = describe_failure(exc)
-            progress(f"  {name}: FAILED: {failures[name]}")
-        times[f"design_{name}"] = time.perf_counter() - t0
+    parallel = runner is not None and getattr(runner, "kind", "serial") != "serial" and len(spec.designs) > 1
+    if parallel:
+        # The designs of one spec on the runner's workers (issue 12): each worker rebuilds the plant from the
+        # spec (cheap) and returns the record; monte carlo samples of a design then run in its worker.
+        progress(f"  {len(spec.designs)} designs on {runner.description}")
+        items = [DesignJob(spec, name) for name in spec.designs]
+        outcomes = runner.map(design_worker, items, progress, label="designs")
+        finished = [(items[o.index].name, o.value if o.ok else ("failed", f"run lost: {o.error}", 0.0))
+                    for o in outcomes]
+    else:
+        finished = []
+        for name in spec.designs:
+            finished.append((name, _design_outcome(spec, name, plant, gp_shared, progress, runner,
+                                                   alone=len(spec.designs) == 1 and not spec.references)))
+            if finished[-1][1][0] == "spec_error":
+                break  # bad input: nothing more is run
+    for name, (kind, value, seconds) in finished:
+        if kind == "spec_error":
+            raise value  # bad input: the whole spec is refused, nothing is written
+        if kind == "ok":
+            designs.append(value)
+        else:
+            failures[name] = value
+            if parallel:
+                progress(f"  {name}: FAILED: {value}")
+        times[f"design_{name}"] = seconds
     if failures and not designs and not spec.references:
         raise DesignFailed(f"every design failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items()))
     studies = applicable(spec)
@@ -122,6 +132,57 @@ def run_spec(spec: Spec, spec_text: str, progress: Progress = quiet, runner=None
         plant_output_units=tuple(plant.output_units),
     )
 
+
+
+@dataclass(frozen=True)
+class DesignJob:
+    """One design of a spec, for a worker: the validated spec and the design's name."""
+
+    spec: Spec
+    name: str
+
+
+def _design_outcome(spec: Spec, name: str, plant, gp_shared, progress: Progress, runner, alone: bool = False):
+    """Run one design: ``("ok", DesignResult, s)``, ``("failed", message, s)`` or ``("spec_error", exc, s)``.
+
+    ``alone`` (the spec's only design and no references): a failure is raised as it is, as the
+    whole run's failure.
+    """
+    t0 = time.perf_counter()
+    d = spec.designs[name]
+    try:
+        own = d.systems or getattr(d, "r", None) is not None
+        gp = build_generalized_plant(spec, plant, name) if own and spec.interconnection else gp_shared
+        result = run_design(spec, name, gp, plant, progress)
+        if spec.monte_carlo is not None:  # sampled uncertainty, on the same runner as the sweeps
+            result = monte_carlo_stage(spec, result, gp, runner, progress)
+        return "ok", result, time.perf_counter() - t0
+    except SpecError as exc:
+        return "spec_error", exc, time.perf_counter() - t0
+    except Exception as exc:  # noqa: BLE001 - each design fails on its own (library errors included)
+        if alone:
+            raise
+        message = describe_failure(exc)
+        progress(f"  {name}: FAILED: {message}")
+        return "failed", message, time.perf_counter() - t0
+
+
+def design_worker(job: DesignJob):
+    """A worker's function for one design of a spec (no file I/O, quiet, its Monte Carlo in the worker).
+
+    Parameters
+    ----------
+    job : DesignJob
+        The spec and the design's name.
+
+    Returns
+    -------
+    tuple
+        ``(kind, value, seconds)`` as :func:`_design_outcome` returns it.
+    """
+    plant = build_plant(job.spec)
+    gp_shared = build_generalized_plant(job.spec, plant) if job.spec.interconnection is not None else None
+    return _design_outcome(job.spec, job.name, plant, gp_shared, quiet, SerialRunner())
 
 def generalized_plant_record(spec: Spec, gp) -> GeneralizedPlantRecord | None:
     """The shared generalized plant and the spec's weights, as the result file stores them.
