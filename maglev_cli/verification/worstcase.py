@@ -342,11 +342,11 @@ def _gain_upper(M: np.ndarray, omega: np.ndarray, aug: BlockStructure, n_zu: int
         return ok
 
     lo, hi = max(start_low, 1e-300), max(start_high, start_low * (1 + 4 * GAIN_TOLERANCE), 1e-300)
-    for _ in range(40):  # find a certified level
+    for _ in range(80):  # find a certified level (1.25^80: 6e7 above the start)
         idx = np.flatnonzero(certified > hi)
         if test(hi, idx).all():
             break
-        lo, hi = hi, hi * 4.0
+        lo, hi = hi, hi * 1.25
     else:
         notes.append(f"worst-case gain: no upper bound found below {hi:.3g} (the set is at the edge of stability)")
         return np.inf, float("nan"), lo, certified
@@ -483,24 +483,72 @@ def worst_case_analysis(
     if mu_lo >= 1.0:
         notes.append("a destabilizing perturbation lies inside the modelled set: the worst-case gain is unbounded")
         return WorstCaseResult(**result, gain_lower=np.inf, gain_upper=np.inf, notes=tuple(notes))
-    # lower bound candidates: the nominal loop, the corners of the real parameter box
-    best_gain, best_delta, best_omega = nominal, np.zeros((len(cols_u), len(rows_u)), dtype=complex), float("nan")
-    real = [j for j, b in enumerate(unc_struct.blocks) if b.is_real]
-    candidates: list[tuple[np.ndarray, float]] = []
-    if real and len(real) <= MAX_CORNER_BLOCKS:
-        corners = np.array(list(itertools.product([-1.0, 1.0], repeat=len(real))))
-        deltas = np.zeros((len(corners), len(cols_u), len(rows_u)))
-        for c, signs in enumerate(corners):
-            parts = [np.eye(b.n_w) * (signs[real.index(j)] if j in real else 0.0) for j, b in enumerate(unc_struct.blocks)]
-            deltas[c] = unc_struct.assemble(parts).real
-        gains = _corner_gains(H, rows_u, cols_u, rows_p, cols_p, deltas)
-        c = int(np.argmax(gains))
-        candidates.append((deltas[c].astype(complex), float("nan")))
     aug = BlockStructure.of(list(unc_struct.blocks) + [Block("performance", "complex_full", len(cols_p), len(rows_p))])
     order = np.concatenate([rows_u, rows_p]), np.concatenate([cols_u, cols_p])
     M_aug = H[np.ix_(order[0], order[1])]
-    rp = float(np.max(v.mu_upper))
-    hi0 = rp if 0 < rp < 1 else 2.0 * nominal
+    nu, nzu = len(cols_u), len(rows_u)
+    best = [nominal, np.zeros((nu, nzu), dtype=complex), float("nan")]  # gain, delta, peak frequency
+
+    def skewed_candidates(level: float, picks: np.ndarray) -> list:
+        """The skewed-mu lower bound's Delta at ``picks`` (level ``level``), scaled into the set."""
+        Mh = M_aug[..., picks].copy()
+        Mh[nzu:] /= level
+        lb = mu_bounds(Mh, aug)
+        out = []
+        for k, f in enumerate(picks):
+            if lb.lower[k] <= 0:
+                continue
+            du = lb.delta_worst[:nu, :nzu, k]
+            size = max(np.linalg.norm(du, 2), 1e-300)
+            out += [(du / size, float(omega[f]))] + ([(du, float(omega[f]))] if size <= 1 else [])
+            # every block on the boundary of its own set
+            parts = []
+            for rw, cz in zip(unc_struct.w_slices(), unc_struct.z_slices()):
+                nb = np.linalg.norm(du[rw, cz], 2)
+                parts.append(du[rw, cz] / nb if nb > 0 else du[rw, cz])
+            out.append((unc_struct.assemble(parts), float(omega[f])))
+        return out
+
+    def evaluate(candidates) -> None:
+        """Close the loop with each candidate (realized), keep the largest recomputed peak gain."""
+        for delta, f in candidates:
+            w0 = f if f == f else float(omega[int(np.argmax(_corner_gains(H, rows_u, cols_u, rows_p, cols_p,
+                                                                            delta.real[None])))])
+            if f == f and not np.isfinite(_point_gain(H[..., int(np.argmin(np.abs(omega - f)))], rows_u, cols_u,
+                                                      rows_p, cols_p, delta)):
+                continue
+            try:
+                cl = close_perturbation(closed_loop_system, rows_u, cols_u, rows_p, cols_p,
+                                        realize_perturbation(unc_struct, delta, w0, dt))
+            except MaglevError:
+                continue
+            eig = np.linalg.eigvals(np.asarray(cl.A)) if cl.nstates else np.zeros(0)
+            stable = bool(np.all(np.abs(eig) < 1 - 1e-9)) if dt is not None else bool(np.all(eig.real < -1e-9))
+            if not stable:
+                notes.append(f"a perturbation from the set at {w0:.4g} rad/s destabilizes the loop on its own "
+                             "(the grid missed a robust-stability peak)")
+                continue
+            gain, peak = hinf_norm(cl)
+            if gain > best[0]:
+                best[:] = [gain, delta, peak]
+
+    # first the lower bound (it brackets the bisection): the corners of the real parameter box, and the
+    # skewed-mu lower bound's Delta where robust performance is worst and where the nominal gain peaks
+    candidates: list[tuple[np.ndarray, float]] = []
+    real = [j for j, b in enumerate(unc_struct.blocks) if b.is_real]
+    if real and len(real) <= MAX_CORNER_BLOCKS:
+        corners = np.array(list(itertools.product([-1.0, 1.0], repeat=len(real))))
+        deltas = np.zeros((len(corners), nu, nzu))
+        for c, signs in enumerate(corners):
+            parts = [np.eye(b.n_w) * (signs[real.index(j)] if j in real else 0.0) for j, b in enumerate(unc_struct.blocks)]
+            deltas[c] = unc_struct.assemble(parts).real
+        c = int(np.argmax(_corner_gains(H, rows_u, cols_u, rows_p, cols_p, deltas)))
+        candidates.append((deltas[c].astype(complex), float("nan")))
+    sig_nom = np.linalg.svd(np.moveaxis(H[np.ix_(rows_p, cols_p)], -1, 0), compute_uv=False)[:, 0]
+    first = np.unique(np.concatenate([np.argsort(-np.asarray(v.mu_upper))[:N_CANDIDATE_FREQUENCIES],
+                                      [int(np.argmax(sig_nom))]]).astype(int))
+    candidates += skewed_candidates(max(nominal, min(float(np.max(v.mu_upper)), 10 * nominal)), first)
+    evaluate(candidates)
     # the verification's RP curve is the same test at level 1 when its performance part is one full block
     # (a single performance block, full or 1 x 1)
     pblocks = [structure.blocks[i] for i in perf]
@@ -508,57 +556,16 @@ def worst_case_analysis(
                                                                (pblocks[0].n_w == 1 and not pblocks[0].is_real))
              and np.asarray(v.mu_upper).shape == omega.shape else None)
     if mu_up < 1.0:
-        upper, upper_omega, lo_level, certified = _gain_upper(M_aug, omega, aug, len(rows_u), nominal, hi0, notes,
-                                                              prior)
-    else:  # mu_RS upper >= 1 somewhere: no finite bound; lower-bound candidates where the nominal gain peaks
+        upper, upper_omega, lo_level, certified = _gain_upper(M_aug, omega, aug, nzu, best[0],
+                                                              best[0] * (1 + 2 * GAIN_TOLERANCE), notes, prior)
+        top = np.argsort(-np.where(np.isfinite(certified), certified, 0.0))[:N_CANDIDATE_FREQUENCIES]
+        top = np.setdiff1d(top, first)
+        if top.size and upper > best[0] * (1 + 2 * GAIN_TOLERANCE):  # a second look where the bound is attained
+            evaluate(skewed_candidates(max(lo_level, nominal), top))
+    else:  # mu_RS upper >= 1 somewhere: no finite bound
         notes.append(f"mu_RS upper bound {mu_up:.4g} >= 1: the worst-case gain has no finite upper bound")
-        upper, upper_omega, lo_level = np.inf, float("nan"), nominal
-        certified = np.linalg.svd(np.moveaxis(H[np.ix_(rows_p, cols_p)], -1, 0), compute_uv=False)[:, 0]
-    # skewed-mu lower bound perturbations at the frequencies with the highest certified levels, at the
-    # highest level not certified (where the bound's Delta is nearly one of the set)
-    g = max(lo_level, nominal)
-    Mh = M_aug.copy()
-    Mh[len(rows_u):] /= g
-    picks = np.argsort(-np.where(np.isfinite(certified), certified, 0.0))[:N_CANDIDATE_FREQUENCIES]
-    if picks.size:
-        lb = mu_bounds(Mh[..., picks], aug)
-        nu = len(cols_u)
-        for k, f in enumerate(picks):
-            if lb.lower[k] <= 0:
-                continue
-            du = lb.delta_worst[:nu, :len(rows_u), k]
-            size = max(np.linalg.norm(du, 2), 1e-300)
-            for scaled in (du / size, du if size <= 1 else du / size):
-                candidates.append((scaled, float(omega[f])))
-            # every block on the boundary of its own set
-            parts = []
-            for b, rw, cz in zip(unc_struct.blocks, unc_struct.w_slices(), unc_struct.z_slices()):
-                blk = du[rw, cz]
-                nb = np.linalg.norm(blk, 2)
-                parts.append(blk / nb if nb > 0 else blk)
-            candidates.append((unc_struct.assemble(parts), float(omega[f])))
-    for delta, f in candidates:
-        w0 = f if f == f else float(omega[int(np.argmax(_corner_gains(H, rows_u, cols_u, rows_p, cols_p,
-                                                                        delta.real[None])))])
-        if f == f:
-            i0 = int(np.argmin(np.abs(omega - f)))
-            if not np.isfinite(_point_gain(H[..., i0], rows_u, cols_u, rows_p, cols_p, delta)):
-                continue
-        try:
-            Dsys = realize_perturbation(unc_struct, delta, w0, dt)
-            cl = close_perturbation(closed_loop_system, rows_u, cols_u, rows_p, cols_p, Dsys)
-        except MaglevError:
-            continue
-        A = np.asarray(cl.A)
-        eig = np.linalg.eigvals(A) if A.size else np.zeros(0)
-        stable = bool(np.all(np.abs(eig) < 1 - 1e-9)) if dt is not None else bool(np.all(eig.real < -1e-9))
-        if not stable:
-            notes.append(f"a perturbation from the set at {w0:.4g} rad/s destabilizes the loop on its own "
-                         "(the grid missed a robust-stability peak)")
-            continue
-        gain, peak = hinf_norm(cl)
-        if gain > best_gain:
-            best_gain, best_delta, best_omega = gain, delta, peak
+        upper, upper_omega = np.inf, float("nan")
+    best_gain, best_delta, best_omega = best
     if np.isfinite(upper) and best_gain > upper * (1 + 1e-6) and best_omega == best_omega:
         # the worst perturbation peaks between grid points: certify the bound there too
         extra = best_omega * np.array([0.99, 0.997, 1.0, 1.003, 1.01])
