@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	@# Byte-compile the installed packages once: with PYTHONDONTWRITEBYTECODE set (as on some CI
 	@# machines) pip writes no .pyc and every run recompiles python-control, scipy and pydantic
 	@# from source (2-4 s of each start-up; a misspelt spec then takes 1.2 s instead of 0.3 s).
-	$(PY) -m compileall -q -j 0 $(VENV)/lib/python*/site-packages > /dev/null || true
+	$(PY) -m compileall -q -j 0 $(VENV)/lib/python*/site-packages maglev_cli > /dev/null || true
 	touch $(STAMP)
 
 demo: $(STAMP)  ## design on the flexible-beam spec
