@@ -144,3 +144,24 @@ def test_worst_case_stored_and_read_back(tmp_path: Path):
         assert b.margin_lower == w.margin_lower and b.gain_upper == w.gain_upper
         assert [e.text for e in b.destabilizing] == [e.text for e in w.destabilizing]
         assert [e.gain for e in b.worst] == [e.gain for e in w.worst]
+
+
+@pytest.mark.slow
+def test_amb_axis_loop_shaping_verified_discretized_and_worst_case():
+    """specs/amb_axis.yaml (issue 15): its 1-DOF loop shaping verified by mixed mu at every level, worst case named."""
+    from maglev_cli.spec import load_spec
+
+    spec, _ = load_spec(Path(__file__).resolve().parents[1] / "specs" / "amb_axis.yaml")
+    plant = build_plant(spec)
+    gp = build_generalized_plant(spec, plant)
+    d = run_design(spec, "loopshape", gp, plant)
+    assert set(d.verification) == {"full", "reduced", "discrete"}
+    assert all(v.closed_loop_stable for v in d.verification.values())
+    assert d.discrete_attrs["sampled_loop_stable"] and d.verification["discrete"].dt == pytest.approx(100e-6)
+    assert set(d.worst_case) == {"full", "reduced", "discrete"}
+    w = d.worst_case["full"]
+    assert w.margin_lower == 1.0 / float(np.max(d.verification["full"].rs_upper))
+    names = {e.parameter for e in w.destabilizing}
+    assert {"ks", "ki"} <= names  # the real blocks stated as their parameters
+    assert w.destabilizing_residual < 1e-6 and w.destabilizing_pole_distance < 1e-4
+    assert w.nominal_gain <= w.gain_lower <= w.gain_upper
