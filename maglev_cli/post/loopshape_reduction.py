@@ -26,7 +26,11 @@ gap after ten values (0.59 -> 0.19 for the stage) and drops W1's state on the
 actuator direction the plant cannot see (it never reaches y). Enns' method has
 no a-priori error bound and does not guarantee stability, so every result is
 checked: the loop with the plant must be stable, and the closed-loop error
-``||T_r - T||`` of ``[r; d] -> y`` is measured on a frequency grid. python-control
+``||T_r - T||`` of ``[r; d] -> y`` is measured on a frequency grid. Measured on the
+stage (eqs. 25-26, rho = 1, 10 states): this weighting settles in 18.3 ms with a
+peak output sensitivity of 2.52 (full controller 1.69; disk margin 0.43 against
+0.67); adding the plant input u to ``W`` gives 20.4 ms and 1.72 on the 2-DOF
+controller but loses the 1-DOF loop at 10 states, so y alone is the weighting. python-control
 and slycot offer no frequency-weighted balancing (SLICOT AB09ID is not wrapped).
 """
 
