@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import control as ct
-
 from maglev_cli.errors import MaglevError, SpecError
 from maglev_cli.model.build import build_plant, build_systems, design_system_overrides, disturbance_filters
 from maglev_cli.model.interconnect import GeneralizedPlant

@@ -35,7 +35,6 @@ from typing import Mapping, Sequence
 
 import control as ct
 import numpy as np
-import scipy.linalg as sla
 
 from maglev_cli.errors import AnalysisError, MaglevError
 from maglev_cli.model.parametric import UncertainParameter
