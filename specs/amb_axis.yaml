@@ -49,6 +49,12 @@ designs:
     description: H-infinity on the generalized plant as written (SI units, no hand scaling)
     reduce: {method: balanced_truncation, order: 3}
     discretize: {dt: 100.0e-6}
+  hinf_auto:
+    method: hinf_riccati
+    description: H-infinity on the automatically scaled channels (scale_channels auto, README "Scaling")
+    scale_channels: auto
+    reduce: {method: balanced_truncation, order: 3}
+    discretize: {dt: 100.0e-6}
   dk:
     method: dk_iteration
     description: D-K iteration without hand-picked initial_d

@@ -346,3 +346,20 @@ def test_amb_axis_spec_plant_lft_matches_the_model_at_corners():
     P = build_generalized_plant(spec, plant)
     assert [b.name for b in P.structure.blocks] == ["delta_ks", "delta_ki", "Delta_I", "Delta_perf"]
     assert [b.kind for b in P.structure.blocks] == ["real_scalar", "real_scalar", "complex_scalar", "complex_scalar"]
+
+
+def test_form_parameter_repeated_where_needed():
+    """1/m on a rank-2 pattern (diag(c, k) / m) needs two copies of delta_m (Morton's rank argument); k once."""
+    from maglev_cli.model.lti import lti_system, parametric_system
+    from maglev_cli.spec.plant import PlantSpec
+
+    plant = PlantSpec.model_validate({
+        "ss": {"A": [["-c/m", 0], [0, "-k/m"]], "B": [[1, 0], [0, 1]], "C": [[1, 1]], "D": [[0, 0]]},
+        "parameters": {"m": {"nominal": 2.0, "percent": 20}, "k": {"nominal": 8.0, "percent": 30}, "c": 3.0}})
+    params = {n: UncertainParameter(n, plant.nominal_values[n], **plant.uncertain[n].bounds()) for n in ("m", "k")}
+    lft = parametric_system(plant, "plant", params, {"c": 3.0})
+    assert lft.repetitions == {"m": 2, "k": 1}
+    for d in [np.array(c, float) * 2 - 1 for c in np.ndindex(2, 2)] + [RNG.uniform(-1, 1, 2) for _ in range(4)]:
+        v = {p.name: p.value(x) for p, x in zip(lft.parameters, d)}
+        ref = frequency_response(lti_system(plant, "plant", {"c": 3.0, **v}), OMEGA)
+        np.testing.assert_allclose(frequency_response(lft.close(v), OMEGA), ref, rtol=1e-9, atol=1e-12)
