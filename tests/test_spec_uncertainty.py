@@ -248,3 +248,28 @@ def test_uncertain_parameters_key_and_certain_names_in_weights():
 def test_constant_expressions_become_numbers_at_parse():
     spec = parse_spec(_amb().replace("W: {gain: 1.0}", 'W: {gain: "1/4e2", factor: "2^3"}'))
     assert spec.systems["W"].gain == pytest.approx(1 / 400) and spec.systems["W"].factor == 8.0
+
+
+@pytest.mark.parametrize("kind", sorted(_FORMS))
+def test_named_forms_with_uncertain_parameters_on_amb_axis(kind):
+    """specs/amb_axis.yaml with each named form: P closed at (delta_ks, delta_ki, Delta_I) = (0.5, -1, 0.3)
+    equals the perturbed plant written out: ks, ki at nominal (1 + 0.1 delta), W_I from its corners."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "specs" / "amb_axis.yaml").read_text()
+    text = text.replace("kind: input_multiplicative, weight: W_I, at: u", f"kind: {kind}, weight: W_I")
+    spec = parse_spec(text)
+    P = build_generalized_plant(spec, build_plant(spec))
+    assert P.input_names == ("w_delta_ks", "w_delta_ki", "w_Delta_I", "w_perf", "u")
+    H = frequency_response(upper_lft(P.system, np.diag([0.5, -1.0, 0.3])), OMEGA)   # [w_perf, u] -> [z_perf, e]
+    ks, ki = 4.0e5 * (1 + 0.1 * 0.5), 50.0 * (1 - 0.1)
+    G_amb = ki / (2.0 * S**2 - ks)
+    W_I = 0.1 * (1 + S / 2000.0) / (1 + S / 40000.0)
+    perturbed = {
+        "input_multiplicative": G_amb * (1 + W_I * 0.3),
+        "output_multiplicative": (1 + W_I * 0.3) * G_amb,
+        "additive": G_amb + W_I * 0.3,
+        "inverse_input_multiplicative": G_amb / (1 + W_I * 0.3),
+        "inverse_output_multiplicative": G_amb / (1 + W_I * 0.3),
+    }[kind]
+    np.testing.assert_allclose(H[1, 1], -perturbed, rtol=1e-9)     # e = -(x + w_perf)
