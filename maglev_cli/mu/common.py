@@ -22,6 +22,12 @@ ASINH_G_MAX = 30.0
 # bound and of beta^2 / beta_0^2 for the mixed one.  The smoothed value exceeds
 # the true maximum by at most t log(n), so the last stage is tight to ~1e-6.
 TEMPERATURES = (3e-2, 3e-3, 3e-4, 3e-5, 3e-6)
+# From this many blocks (none a repeated scalar) the bounds take their settings for
+# large matrices, where an O(n^3) decomposition per frequency, not Python overhead,
+# is the cost (upper: the Gram-matrix descent; lower: eigenpairs tracked from the
+# power iteration instead of a full eigendecomposition).  The papers' structures
+# have 2 to 5 blocks.
+MANY_BLOCKS = 8
 
 
 class Layout:
@@ -183,3 +189,19 @@ def struct_norm(delta, lay):
             nj = np.linalg.norm(blk, ord=2, axis=(-2, -1))
         out = np.maximum(out, nj)
     return out
+
+
+def many_blocks(lay: Layout) -> bool:
+    """True for the structures that take the large-structure settings (see ``MANY_BLOCKS``).
+
+    Parameters
+    ----------
+    lay : Layout
+        Layout of the block structure.
+
+    Returns
+    -------
+    bool
+        At least ``MANY_BLOCKS`` blocks and no repeated scalar block.
+    """
+    return lay.nb >= MANY_BLOCKS and not lay.rep

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from maglev_cli.mu.common import blk_norm, matvec, normalize, struct_norm
-from maglev_cli.mu.real import certify_real
+from maglev_cli.mu.common import blk_norm, many_blocks, matvec, normalize, struct_norm
+from maglev_cli.mu.real import _inverse_iteration, certify_real
 
 _N_RANDOM_STARTS = 3
 _N_REAL_STARTS = 6
@@ -140,14 +140,17 @@ def _delta_from(a, w, q, lay):
     return delta
 
 
-def _certify(M, lay, fidx, delta):
+def _certify(M, lay, fidx, delta, vecs=None):
     """Certified lower bound and worst perturbation from structured deltas (R, nw, nz).
 
     For an eigenvalue lambda of M Delta, det(I - M Delta/lambda) = 0 and Delta/lambda is
     admissible (complex structures), so mu >= 1/sigma_max(Delta/lambda) = |lambda|/sigma_max(Delta).
+    With ``vecs = (a, w)`` from the power iteration and many blocks, see :func:`_certify_tracked`.
     """
     if lay.any_real:
         return certify_real(M, lay, fidx, delta)[:2]
+    if vecs is not None and many_blocks(lay):
+        return _certify_tracked(M, lay, fidx, delta, *vecs)
     lam = np.linalg.eigvals(M[fidx] @ delta)
     k = np.argmax(np.abs(lam), axis=-1)
     lam_max = np.take_along_axis(lam, k[..., None], axis=-1)[..., 0]
@@ -155,6 +158,37 @@ def _certify(M, lay, fidx, delta):
     ok = (np.abs(lam_max) > 0) & (nrm > 0)
     lower = np.where(ok, np.abs(lam_max) / np.where(ok, nrm, 1.0), 0.0)
     worst = np.where(ok[..., None, None], delta / np.where(ok, lam_max, 1.0)[..., None, None], 0.0)
+    return lower, worst
+
+
+def _certify_tracked(M, lay, fidx, delta, a, w):
+    """:func:`_certify` from the eigenpair the power iteration converged to.
+
+    At its fixed point M Delta a = beta a and z^H M Delta = beta z^H (z = Delta^H w), so
+    (beta, a, z) is nearly an eigenpair of M Delta; two-sided inverse iteration
+    (:func:`maglev_cli.mu.real._inverse_iteration`) makes it one to a residual of
+    1e-12 |M Delta|_F, an exact eigenvalue of a matrix that close to M Delta.  That
+    is one batched inverse per step instead of a full eigendecomposition (at 64
+    blocks ``eigvals`` was 40 % of the bounds' time).  Rows where the tracking does
+    not converge get the full eigendecomposition.  The tracked eigenvalue need not be
+    the largest: the bound it certifies is valid either way.
+    """
+    A = M[fidx] @ delta
+    z = matvec(np.conj(np.swapaxes(delta, -1, -2)), w)
+    Aa = matvec(A, a)
+    za = np.sum(np.conj(z) * a, axis=-1)
+    lam0 = np.sum(np.conj(z) * Aa, axis=-1) / np.where(za != 0, za, 1.0)
+    lam, x, _, ok = _inverse_iteration(A, lam0, normalize(a)[0], z, iters=4, rtol=1e-12)
+    ok &= np.isfinite(lam)
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        lb = np.linalg.eigvals(A[bad])
+        kb = np.argmax(np.abs(lb), axis=-1)
+        lam[bad] = np.take_along_axis(lb, kb[:, None], axis=-1)[:, 0]
+    nrm = struct_norm(delta, lay)
+    good = (np.abs(lam) > 0) & (nrm > 0)
+    lower = np.where(good, np.abs(lam) / np.where(good, nrm, 1.0), 0.0)
+    worst = np.where(good[..., None, None], delta / np.where(good, lam, 1.0)[..., None, None], 0.0)
     return lower, worst
 
 
@@ -201,7 +235,7 @@ def initial_lower(M, lay, start, tol, max_iter):
     if lay.any_real:
         lo, wo, pair = certify_real(M, lay, fidx, _delta_from(a, w, q, lay))
         return lo, wo, (a, w, q, pair)
-    lo, wo = _certify(M, lay, fidx, _delta_from(a, w, q, lay))
+    lo, wo = _certify(M, lay, fidx, _delta_from(a, w, q, lay), (a, w))
     return lo, wo, (a, w, q, None)
 
 
@@ -279,7 +313,7 @@ def refine_lower(M, lay, upper, lo, wo, vecs, tol, max_iter):
     a2, w2, q2 = _power_iteration(M, lay, r_f, np.concatenate(bs), np.concatenate(ws), tol, max_iter)
     deltas = [_delta_from(a2, w2, q2, lay)]
     if not real:
-        l2, wo2 = _certify(M, lay, r_f, np.concatenate(deltas))
+        l2, wo2 = _certify(M, lay, r_f, np.concatenate(deltas), (a2, w2))
         _keep_better(lo, wo, need, l2, wo2)
         return lo, wo
     # The real gains at which some eigenvalue of M Delta is real form a cone of

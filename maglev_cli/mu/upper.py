@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from maglev_cli.mu.common import ASINH_G_MAX, LOG_D_MAX, TEMPERATURES, Layout, scale
+from maglev_cli.mu.common import ASINH_G_MAX, LOG_D_MAX, TEMPERATURES, Layout, many_blocks, scale
 from maglev_cli.mu.descent import warm_started_descent
 from maglev_cli.mu.shapes import (gshape_gradient, gshape_parts, mean_gshape, mean_log_diag, n_gshape, n_shape,
     shape_factors, shape_gradient)
@@ -34,6 +34,20 @@ from maglev_cli.mu.shapes import (gshape_gradient, gshape_parts, mean_gshape, me
 _MIXED_TOL = 1e-2
 _MIXED_ITERS = 60
 _MIXED_TEMPS = TEMPERATURES
+# Structures with many blocks (common.many_blocks; issue 17: 64 scalar blocks on 300
+# frequencies) take the complex descent with settings for large matrices, where one objective evaluation is an O(n^3) decomposition and not
+# Python overhead: the objective from the eigendecomposition of the Gram matrix
+# A^H A (about half the cost of an SVD at n = 64; the smoothed maximum needs the top
+# singular values only to their leading digits, and the bound itself is recomputed by
+# an SVD), the last three temperatures of the schedule (from the Osborne start the
+# first two only cost steps), at most _MANY_ITERS steps per stage and a per-step
+# stopping test of at least _MANY_TOL.  Measured on bench/mu_blocks.py (64 blocks):
+# the bounds stay within 1e-3 (relative) of the fully converged five-stage descent at
+# a third of its cost.  Smaller structures (the papers' 2 to 5 blocks) keep the
+# schedule above unchanged.
+_MANY_TEMPS = TEMPERATURES[1:4]
+_MANY_ITERS = 30
+_MANY_TOL = 1e-4
 
 
 def _osborne(M: np.ndarray, lay: Layout, sweeps: int = 12) -> np.ndarray:
@@ -46,15 +60,18 @@ def _osborne(M: np.ndarray, lay: Layout, sweeps: int = 12) -> np.ndarray:
     x = np.zeros((F, nb))
     if nb == 1:
         return x
-    N2 = np.einsum("zi,fzw,wj->fij", lay.Ez, np.abs(M) ** 2, lay.Ew)
+    # Ez^T |M|^2 Ew as two matrix products: a three-operand einsum sums over all
+    # index combinations at once, O(F n^4) (16 s of 30 at 64 blocks).
+    N2 = np.ascontiguousarray(lay.Ez.T @ (np.abs(M) ** 2) @ lay.Ew)
     idx = np.arange(nb)
     N2[:, idx, idx] = 0.0
+    N2T = np.ascontiguousarray(np.swapaxes(N2, 1, 2))
     tiny = 1e-300
     for _ in range(sweeps):
         for i in range(nb):
             d2 = np.exp(2 * x)
             row = np.einsum("fj,fj->f", N2[:, i, :], 1.0 / d2)
-            col = np.einsum("fj,fj->f", N2[:, :, i], d2)
+            col = np.einsum("fj,fj->f", N2T[:, i, :], d2)
             ok = (row > tiny) & (col > tiny)
             x[ok, i] = 0.25 * np.log(col[ok] / row[ok])
         x = np.clip(x - x[:, -1:], -LOG_D_MAX, LOG_D_MAX)
@@ -93,11 +110,37 @@ def _complex_objective(M, lay, p, t):
     return f, grad, top
 
 
+def _complex_objective_gram(M, lay, p, t):
+    """:func:`_complex_objective` for scalar scalings from ``eigh(A^H A)``, A = D M D^-1.
+
+    sigma_k^2 = lambda_k(A^H A) with right singular vectors v_k = V[:, k] and
+    u_k = A v_k / sigma_k; the Gram matrix squares the condition, which only costs
+    the singular values far below the top, whose weights in the smoothed maximum are
+    zero at every temperature used.  Only the eigenvalues with a weight above 1e-14
+    get their u_k computed.
+    """
+    A = scale(M, lay, p[:, :lay.nb])
+    lam, V = np.linalg.eigh(_ct(A) @ A)
+    lam, V = lam[:, ::-1], V[:, :, ::-1]
+    top = np.log(np.maximum(lam[:, 0], 1e-300))
+    ls = np.log(np.maximum(lam, 1e-300 + 1e-34 * lam[:, :1]))
+    e = np.exp((ls - top[:, None]) / t)
+    tot = e.sum(axis=1)
+    wk = e / tot[:, None]
+    f = top + t * np.log(tot)
+    k = int(np.max(np.sum(wk > 1e-14, axis=1)))
+    Vk = V[:, :, :k]
+    Uk = (A @ Vk) / np.sqrt(np.maximum(lam[:, None, :k], 1e-300))
+    uu = np.einsum("ak,aik->ai", wk[:, :k], np.abs(Uk) ** 2) @ lay.Ez
+    vv = np.einsum("ak,aik->ai", wk[:, :k], np.abs(Vk) ** 2) @ lay.Ew
+    return f, 2.0 * (uu - vv), top
+
+
 def _ct(A):
     return np.conj(np.swapaxes(A, -1, -2))
 
 
-def complex_upper(M, lay, tol, max_iter):
+def complex_upper(M, lay, tol, max_iter, stop_below=None):
     """Complex-block upper bound.
 
     Returns log d (F, nb) (for a repeated block the log of |det T_j|^(1/r)), the
@@ -115,6 +158,9 @@ def complex_upper(M, lay, tol, max_iter):
         Stopping tolerance of the descent.
     max_iter : int
         Iteration bound per temperature stage of the descent.
+    stop_below : ndarray, shape (F,), optional
+        Per frequency, a value at which the descent may stop (a certified lower
+        bound times ``1 + tol``: below it the bound cannot improve by more than tol).
 
     Returns
     -------
@@ -132,8 +178,15 @@ def complex_upper(M, lay, tol, max_iter):
     p0 = np.concatenate([_osborne(M, lay), np.zeros((F, ns))], axis=1)
     free = np.ones(nb + ns, dtype=bool)
     free[nb - 1] = False
-    if nb > 1 or ns:
-        p = warm_started_descent(lambda idx, q, t: _complex_objective(M[idx], lay, q, t), p0, free, tol, max_iter)
+    stop = -np.inf if stop_below is None else 2.0 * np.log(np.maximum(stop_below, 1e-300))
+    if many_blocks(lay):
+        p = warm_started_descent(lambda idx, q, t: _complex_objective_gram(M[idx], lay, q, t), p0, free,
+                                 max(tol, _MANY_TOL), min(max_iter, _MANY_ITERS), stop_below=stop,
+                                 temperatures=_MANY_TEMPS)
+        p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
+    elif nb > 1 or ns:
+        p = warm_started_descent(lambda idx, q, t: _complex_objective(M[idx], lay, q, t), p0, free, tol, max_iter,
+                                 stop_below=stop)
         p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     else:
         p = p0
