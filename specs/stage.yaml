@@ -70,8 +70,8 @@ designs:
     method: loop_shaping_2dof
     description: >
       eqs. (25)-(26) with rho = 2. The paper does not give its rho (the designer's weight on model
-      matching, section 2.2). The 10-state implemented controllers settle in 18.3 ms (rho = 1) and
-      16.4 ms (rho = 2), no overshoot; reducing only the shaped-plant part to 10 (16 states with W1)
+      matching, section 2.2). The 10-state implemented controllers settle in 20.4 ms (rho = 1) and
+      18.5 ms (rho = 2), no overshoot; reducing only the shaped-plant part to 10 (16 states with W1)
       settles in 25.9 ms at rho = 1 and 24 ms at rho = 2.
     W1: W1_eq25
     Mo: Mo

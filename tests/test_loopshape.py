@@ -10,7 +10,7 @@ import pytest
 
 from maglev_cli.errors import ReductionError, SynthesisError
 from maglev_cli.model.plants import stage
-from maglev_cli.post.loopshape_reduction import reduce_loop_shaping
+from maglev_cli.post.loopshape_reduction import reduce_implemented, reduce_loop_shaping
 from maglev_cli.post.reduce import reduce_system
 from maglev_cli.post.simulate import closed_loop_system, simulate_loop
 from maglev_cli.synthesis.hinf import hinf_synthesis
@@ -338,7 +338,7 @@ def test_stage_eq25_shaped_part_reduction_misses_settling(stage_eq25):
 def test_stage_eq25_implemented_controller_at_10_states(stage_eq25):
     """Issue 16 item 6: the whole 2-DOF controller taking [r; y] (31 states, 30 minimal) reduced to 10 states by
     closed-loop weighted residualization meets the step target (overshoot <= 20 %, settling <= 25 ms; measured
-    0 % and 18.3 ms); 9 states cannot (the loop is unstable: 5 near-integrators and 5 stabilizing states are
+    0 % and 20.4 ms); 9 states cannot (the loop is unstable: 5 near-integrators and 5 stabilizing states are
     needed for five unstable coordinates), so 10 is the smallest order."""
     G, _, r2 = stage_eq25
     red = reduce_loop_shaping(r2, "balanced_residualization", 10, part="implemented")
@@ -348,8 +348,12 @@ def test_stage_eq25_implemented_controller_at_10_states(stage_eq25):
     # residualization keeps K's DC gain, so eq. (13)'s exact DC tracking survives (checked by _z_step)
     two = _z_step(G, K, True)
     assert two["overshoot"] <= 0.20 and two["settling_time"] <= 0.025
-    # the weighted Hankel singular values have their gap after ten (0.59 -> 0.19), five per pair of coordinates
-    assert red.core.hsv[9] > 2.5 * red.core.hsv[10]
+    # weighting "auto" kept W to [y; u] (closed-loop change 0.27 of the peak against 0.45 with y alone); its weighted
+    # Hankel singular values have their gap after ten (0.73 -> 0.34)
+    assert red.weighting == "yu" and red.closed_loop_error < 0.35
+    assert red.core.hsv[9] > 2 * red.core.hsv[10]
+    alone = reduce_implemented(r2, "balanced_residualization", 10, weighting="y")
+    assert alone.closed_loop_error > red.closed_loop_error and alone.controller.nstates == 10
     with pytest.raises(ReductionError, match="destabilizes"):
         reduce_loop_shaping(r2, "balanced_residualization", 9, part="implemented")
     # five near-integrators (W1's pole at -1e-4) are left, one per coordinate; the sixth, W1's state on the twist
@@ -364,8 +368,11 @@ def test_implemented_reduction_refusals(stage_eq25):
         reduce_loop_shaping(r1, "hankel_norm", 10, part="implemented")
     with pytest.raises(ReductionError, match="unknown part"):
         reduce_loop_shaping(r1, "balanced_residualization", 10, part="whole")
+    with pytest.raises(ReductionError, match="unknown weighting"):
+        reduce_implemented(r1, "balanced_residualization", 10, weighting="u")
     red = reduce_loop_shaping(r1, "balanced_residualization", 10, part="implemented")  # one DOF: u = K e
     assert red.controller.nstates == 10 and _z_step(G, red.controller, False)["stable"]
+    assert red.weighting == "y"  # W to [y; u] loses this loop at 10 states (measured), so auto keeps y
 
 
 # ----------------------------------------------------------------------------- integrators through a spec

@@ -73,7 +73,7 @@ def test_z_step_responses(stage_run):
 @pytest.mark.parametrize("design", ["tdf_eq25", "tdf_rho2"])
 def test_reduced_two_dof_meets_issue_targets(stage_run, design):
     """Issues 6 and 16: the 10-state implemented 2-DOF controller, 10 um z step: overshoot <= 20 %, settling <= 25 ms
-    (measured 0 % and 18.3 ms at rho = 1, 0 % and 16.4 ms at rho = 2)."""
+    (measured 0 % and 20.4 ms at rho = 1, 0 % and 18.5 ms at rho = 2)."""
     d = {d.name: d for d in stage_run.designs}[design]
     assert d.reduced.nstates <= 10
     sim = d.simulations["reduced_nominal"]

@@ -143,6 +143,7 @@ def reduce_loop_shaping_stage(parts: ShapedLoop, rspec: ReduceSpec, progress: Pr
     else:  # closed-loop weighted reduction of the implemented controller (hsv: the weighted values)
         attrs["weighted_error_on_grid"] = float(r.core.error_on_grid)
         attrs["closed_loop_error"] = float(r.closed_loop_error)
+        attrs["weighting"] = str(r.weighting)
     if r.core.error_bound is not None:
         attrs["error_bound"] = float(r.core.error_bound)
     if r.Wi is not None:
@@ -151,7 +152,7 @@ def reduce_loop_shaping_stage(parts: ShapedLoop, rspec: ReduceSpec, progress: Pr
         f"  reduced the shaped-plant controller to {r.core.order} states ({rspec.method}); "
         f"with the weights {r.controller.nstates} states" if part == "shaped" else
         f"  reduced the implemented controller to {r.controller.nstates} states ({rspec.method}, closed-loop "
-        f"weighted); closed-loop change {r.closed_loop_error:.3g} of its peak"
+        f"weighted to {'y' if r.weighting == 'y' else 'y and u'}); closed-loop change {r.closed_loop_error:.3g} of its peak"
     )
     return ReductionStageResult(r.controller, None, attrs, ())
 

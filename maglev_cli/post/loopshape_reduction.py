@@ -22,7 +22,7 @@ the reference and an input disturbance ``[r; d]`` to the controller's inputs and
 stable). Balancing the Gramians of ``K V`` (controllability) and ``W K``
 (observability), Enns' frequency-weighted balancing (Enns 1984; Obinata &
 Anderson, *Model Reduction for Control System Design*, 2001, ch. 3-5), puts a
-gap after ten values (0.59 -> 0.19 for the stage) and drops W1's state on the
+gap after ten values (0.59 -> 0.19 for the stage, W to y) and drops W1's state on the
 actuator direction the plant cannot see (it never reaches y). Enns' method has
 no a-priori error bound and does not guarantee stability, so every result is
 checked: the loop with the plant must be stable, and the closed-loop error
@@ -30,7 +30,8 @@ checked: the loop with the plant must be stable, and the closed-loop error
 stage (eqs. 25-26, rho = 1, 10 states): this weighting settles in 18.3 ms with a
 peak output sensitivity of 2.52 (full controller 1.69; disk margin 0.43 against
 0.67); adding the plant input u to ``W`` gives 20.4 ms and 1.72 on the 2-DOF
-controller but loses the 1-DOF loop at 10 states, so y alone is the weighting. python-control
+controller but loses the 1-DOF loop at 10 states. So both are tried and the
+stabilizing one whose closed loop changes least is kept (``weighting="auto"``). python-control
 and slycot offer no frequency-weighted balancing (SLICOT AB09ID is not wrapped).
 """
 
@@ -52,6 +53,8 @@ from maglev_cli.systems import (abcd, frequency_response, lower_lft, max_real_po
 PARTS = ("shaped", "implemented")
 #: weighted Hankel singular values below this fraction of the largest count as zero (states the loop never uses)
 WEIGHTED_MINIMAL_TOL = 1e-9
+#: output weightings of the implemented-controller reduction: W to y, or to y and the plant input u
+WEIGHTINGS = ("y", "yu")
 #: largest condition number of the discarded block A22 that residualization accepts
 RESIDUALIZATION_COND = 1e12
 
@@ -77,6 +80,8 @@ class ReducedLoopShapingResult:
     closed_loop_error : float or None
         ``part="implemented"``: largest singular value of ``T_r - T`` on the check grid, with ``T`` the
         closed loop ``[r; d] -> y`` (reference and input disturbance to the output), relative to ``max ||T||``.
+    weighting : str or None
+        ``part="implemented"``: the output weighting used, ``"y"`` or ``"yu"`` (:func:`reduce_implemented`).
     """
 
     controller: ct.StateSpace
@@ -85,6 +90,7 @@ class ReducedLoopShapingResult:
     closed_loop_max_real_pole: float
     part: str = "shaped"
     closed_loop_error: float | None = None
+    weighting: str | None = None
 
 
 def reduce_loop_shaping(design, method: str = "balanced_residualization", order: int = 10,
@@ -164,14 +170,15 @@ def _implemented(design) -> ct.StateSpace:
 
 
 def _closed_loop(G: ct.StateSpace, K: ct.StateSpace, Er: np.ndarray, Ey: np.ndarray) -> ct.StateSpace:
-    """Loop ``u = K v + d``, ``v = Er r + Ey y``, ``y = G u``: inputs ``[r; d]``, outputs ``[y; v]``."""
+    """Loop ``u = K v + d``, ``v = Er r + Ey y``, ``y = G u``: inputs ``[r; d]``, outputs ``[y; u; v]``."""
     Ag, Bg, Cg, Dg = abcd(G)
     p, m = Dg.shape
     nv, n = Er.shape[0], Ag.shape[0]
-    # generalized plant: inputs [r; d; u_k], outputs [y; v; v] (the last v is what K measures)
+    # generalized plant: inputs [r; d; u_k], outputs [y; u; v; v] (the last v is what K measures)
     B = np.hstack([np.zeros((n, p)), Bg, Bg])
-    C = np.vstack([Cg, Ey @ Cg, Ey @ Cg])
-    D = np.block([[np.zeros((p, p)), Dg, Dg], [Er, Ey @ Dg, Ey @ Dg], [Er, Ey @ Dg, Ey @ Dg]])
+    C = np.vstack([Cg, np.zeros((m, n)), Ey @ Cg, Ey @ Cg])
+    D = np.block([[np.zeros((p, p)), Dg, Dg], [np.zeros((m, p)), np.eye(m), np.eye(m)],
+                  [Er, Ey @ Dg, Ey @ Dg], [Er, Ey @ Dg, Ey @ Dg]])
     return lower_lft(state_space(Ag, B, C, D), K, nv, m)
 
 
@@ -183,13 +190,14 @@ def _cascade_factor_rows(A1, B1, C1, D1, A2, B2) -> np.ndarray:
     return _lyap_factor(A, B)[n1:, :]
 
 
-def reduce_implemented(design, method: str = "balanced_residualization", order: int = 10) -> ReducedLoopShapingResult:
+def reduce_implemented(design, method: str = "balanced_residualization", order: int = 10,
+                       weighting: str = "auto") -> ReducedLoopShapingResult:
     """Reduce the whole implemented loop-shaping controller by closed-loop frequency-weighted balancing.
 
     With ``T`` the loop of the plant and the controller from the reference and an input disturbance
     ``[r; d]`` to the output y, a controller change ``K_r - K`` changes ``T`` to first order by
     ``W (K_r - K) V``: ``V`` maps ``[r; d]`` to the controller's inputs (``[r; y]`` or ``e``), ``W`` maps a
-    control perturbation to y. The controllability Gramian of ``K V`` and the observability Gramian of
+    control perturbation to y (and, weighting ``"yu"``, to the plant input u). The controllability Gramian of ``K V`` and the observability Gramian of
     ``W K`` (their blocks for K's states, from Cholesky factors of the cascades, SLICOT SB03OD) are balanced
     by the square-root method (module docstring).
 
@@ -203,6 +211,9 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
     order : int
         Number of states of the result; at most the number of weighted Hankel singular values above
         ``WEIGHTED_MINIMAL_TOL`` times the largest (states the loop does not use are always dropped).
+    weighting : {"auto", "y", "yu"}
+        ``W`` to the output y, or to y and the plant input u; ``"auto"`` reduces with both and keeps the
+        stabilizing result whose closed loop ``[r; d] -> y`` changes least (``closed_loop_error``).
 
     Returns
     -------
@@ -222,6 +233,24 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
             f"{method} has no frequency-weighted form for reduce part 'implemented': use balanced_residualization "
             "or balanced_truncation (or part 'shaped')"
         )
+    if weighting not in WEIGHTINGS + ("auto",):
+        raise ReductionError(f"unknown weighting {weighting!r}; use one of {', '.join(WEIGHTINGS)} or auto")
+    if weighting != "auto":
+        return _reduce_weighted(design, method, order, weighting)
+    # both weightings; the stable result whose closed loop [r; d] -> y changes least
+    results, errors = [], []
+    for w in WEIGHTINGS:
+        try:
+            results.append(_reduce_weighted(design, method, order, w))
+        except ReductionError as exc:
+            errors.append(exc)
+    if not results:
+        raise errors[0]
+    return min(results, key=lambda r: r.closed_loop_error)
+
+
+def _reduce_weighted(design, method: str, order: int, weighting: str) -> ReducedLoopShapingResult:
+    """:func:`reduce_implemented` with one output weighting (``"y"`` or ``"yu"``)."""
     G, K0 = design.plant, _implemented(design)
     K = _balance(state_space(*abcd(K0)))
     nk = K.nstates
@@ -245,9 +274,10 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
     if not max_real_pole(T) < 0:
         raise ReductionError(f"the design's own loop is not stable (pole with Re = {max_real_pole(T):.3g})")
     At, Bt, Ct, Dt = abcd(T)
-    # V: [r; d] -> v (rows p: of T); W: d -> y (rows :p, columns p:)
-    S = _cascade_factor_rows(At, Bt, Ct[p:], Dt[p:], As, Bs)  # P = S S' of the stable part
-    R = _cascade_factor_rows(At.T, Ct[:p].T, Bt[:, p:].T, Dt[:p, p:].T, As.T, Cs.T).T  # Q = R' R
+    # V: [r; d] -> v (rows p + m: of T); W: d -> y (rows :p) or d -> [y; u] (rows :p + m), columns p:
+    q, nw = p + m, (p if weighting == "y" else p + m)
+    S = _cascade_factor_rows(At, Bt, Ct[q:], Dt[q:], As, Bs)  # P = S S' of the stable part
+    R = _cascade_factor_rows(At.T, Ct[:nw].T, Bt[:, p:].T, Dt[:nw, p:].T, As.T, Cs.T).T  # Q = R' R
     U, hsv, Vt = np.linalg.svd(R @ S)
     hsv = hsv[:ns]
     nmin = int(np.sum(hsv > WEIGHTED_MINIMAL_TOL * hsv[0])) if hsv.size and hsv[0] > 0 else 0
@@ -277,7 +307,8 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
     worst = max_real_pole(Tr_loop)
     if not worst < 0:
         raise ReductionError(
-            f"the {method} (closed-loop weighted) controller of order {k + nu} destabilizes the loop "
+            f"the {method} (closed-loop weighted, W to {'y' if weighting == 'y' else 'y and u'}) controller of "
+            f"order {k + nu} destabilizes the loop "
             f"(closed-loop pole with Re = {worst:.4g}); choose a higher order (weighted Hankel singular values: "
             f"{', '.join(f'{v:.3g}' for v in hsv[:min(nmin, k + 3)])})"
         )
@@ -288,10 +319,11 @@ def reduce_implemented(design, method: str = "balanced_residualization", order: 
     H, Hr = frequency_response(T, omega)[:p], frequency_response(Tr_loop, omega)[:p]
     cl_err = float(sigma_max(H - Hr).max() / max(sigma_max(H).max(), 1e-300))
     err_k = frequency_response(ct.parallel(state_space(As, Bs, Cs, Ds), -state_space(Ar, Br, Cr, Dr)), omega)
-    Wf = frequency_response(T, omega)[:p, p:]
-    Vf = frequency_response(T, omega)[p:]
+    Wf = frequency_response(T, omega)[:nw, p:]
+    Vf = frequency_response(T, omega)[q:]
     weighted = float(np.max(np.linalg.norm(np.einsum("ijf,jkf,klf->fil", Wf, err_k, Vf), ord=2, axis=(1, 2))))
     core = ReductionResult(system=Kr, method=method, order=int(Kr.nstates), hsv=hsv, n_unstable=nu,
                            error_bound=None, error_lower_bound=float(hsv[k]) if k < hsv.size else 0.0,
                            error_on_grid=weighted, closed_loop_max_real=float(worst))
-    return ReducedLoopShapingResult(Kr, core, None, float(worst), part="implemented", closed_loop_error=cl_err)
+    return ReducedLoopShapingResult(Kr, core, None, float(worst), part="implemented", closed_loop_error=cl_err,
+                                    weighting=weighting)
