@@ -109,3 +109,27 @@ def test_destabilizing_reduction_is_reported_not_stored(beam_spec, beam_gp):
     assert result.reduced is None
     assert "reduced" not in result.verification
     assert any("keeping the full controller" in m and "reduce.order" in m for m in result.messages)
+
+
+def test_a_worse_step_is_not_the_end(beam_spec, beam_gp):
+    """A try that makes mu worse is followed by another variant from the best iteration, and is never kept."""
+    import dataclasses
+
+    spec, _ = beam_spec
+    real = _verify(beam_gp)
+    calls = {"n": 0}
+
+    def verify(K):
+        calls["n"] += 1
+        v = real(K)
+        # the third K step made three times worse (as the issue's 0.94 -> 1.675 step)
+        return dataclasses.replace(v, mu_upper=3.0 * v.mu_upper) if calls["n"] == 3 else v
+
+    design = spec.designs["dk"].model_copy(update={"max_iterations": 4})
+    its, best, msgs = dk_iteration(beam_gp, design, verify)
+    assert its[2].mu_peak > 2.0 * its[1].mu_peak
+    assert any("iteration 3" in m and "does not improve on iteration 2" in m and "next try from iteration 2" in m
+               for m in msgs)
+    assert best != 2 and its[best].mu_peak < 0.92
+    assert calls["n"] >= 4 or any("again" in m or "failed" in m for m in msgs)  # another variant was tried
+    assert msgs[-1].count("keeping iteration") == 1

@@ -43,13 +43,15 @@ BADLY_SCALED = 10.0
 """A block scaling outside [1/10, 10] (a decade from the identity) marks badly scaled channels."""
 ROUND_IMPROVEMENT = 0.02
 """The scaled K step replaces the unscaled one only when it lowers gamma by more than 2 %."""
-SEARCH_DECADES = 3.0
-"""The gamma search stays within 3 decades of the minimax start, block by block.
+SEARCH_DECADES = 4.0
+"""The gamma search stays within 4 decades of the minimax start, block by block.
 
 On specs/ball.yaml the optimal gamma keeps falling as the coil block's d goes to 0 (0.96 at
 d = 3e-10 against 2.7 at the published controller's 4.9e-6); the mu analysis of such a loop is then
 loose (upper bound 3.8 where the scaled norm proves 0.97) and the D-K iterations after it fail. The
 box keeps the first K step within the range the D step can follow (it contains the hand-tuned d).
+Measured on the ball: 3 decades, first gamma 3.37 and second-iteration mu 0.96-1.11; 4 decades,
+gamma 1.69 and mu 0.708; unbounded, gamma 0.96 and the loose bounds above.
 """
 _D_RANGE = 1e12
 """Block scalings stay within [1e-12, 1e12] (a scaling beyond that is a disconnected channel)."""

@@ -11,8 +11,7 @@ Iteration k (Balas et al., mu-Analysis and Synthesis Toolbox; the beam paper, se
    plant, on a refined grid; this is the number that counts.
 3. D step: the upper bound's frequency-wise scalings ``d_j(omega)`` fitted by
    stable minimum-phase rational functions (:mod:`maglev_cli.synthesis.musyn.dscale`),
-   weighted by the upper bound, three times more where it is within 5 % of its peak, so the fit is
-   best where mu is large.
+   weighted by the upper bound so the fit is best where mu is large.
 
 With ``scalings: dg`` (D-G-K, for structures with real blocks) steps 1 and 3 use the mixed bound's D
 and G scalings instead (:mod:`maglev_cli.synthesis.musyn.dgk`: G fitted too, K step by bisection on the
@@ -143,6 +142,7 @@ def dk_iteration(
     it = record(h, tuple(0 for _ in range(n_blocks)), None, "D-K", t0)
     base, used = 0, 0  # index of the base iteration, variants of it used so far
     orders_tried: set = set()  # (base, D orders) of the K steps made
+    constant_done = False  # the constant-D step from this base made (it would give the same K again)
     variants = _variants(orders_arg, n_blocks)
     stop = None
     if design.target_mu and it.mu_peak <= design.target_mu:
@@ -175,11 +175,10 @@ def dk_iteration(
                 # Wildly varying scalings (a poor previous controller, badly scaled channels) can give a fit or
                 # a scaled plant the K step cannot use; the minimax constant scalings of the base always give
                 # one (once per base: the same constant D gives the same K step).
-                if CONSTANT in variants[used:]:
-                    variants = [x for x in variants if x != CONSTANT]
-                elif CONSTANT in variants:
+                if constant_done:
                     note(f"try {attempt}: dynamic D ({_variant_name(variant)}) failed ({_whole(exc)})")
                     continue
+                variants = [x for x in variants[:used]] + [x for x in variants[used:] if x != CONSTANT]
                 note(f"try {attempt}: dynamic D ({_variant_name(variant)}) failed ({_whole(exc)}); "
                      "using constant D scalings")
                 h, d_order, dscales = None, tuple(0 for _ in range(n_blocks)), None
@@ -190,6 +189,8 @@ def dk_iteration(
                     attempt -= 1  # no K step made: not a try
                     continue
         if h is None:
+            constant_done = True
+            extra = f" (from {base + 1}, constant D)"
             try:
                 h = k_step(_constant_scaled_plant(gp, K_prev, v_prev.omega), "optimal", check=False)
             except MaglevError as exc2:
@@ -201,7 +202,7 @@ def dk_iteration(
         if design.target_mu and it.mu_peak <= design.target_mu:
             stop = f"stopped at iteration {it.k}: mu {it.mu_peak:.4f} reached target {design.target_mu}"
         elif it.verification.closed_loop_stable and it.mu_peak < base_mu * (1 - IMPROVEMENT):
-            base, used = len(iterations) - 1, 0
+            base, used, constant_done = len(iterations) - 1, 0, False
             variants = _variants(orders_arg, n_blocks)
         elif it.verification.closed_loop_stable and it.mu_peak <= base_mu * (1 + STALL):
             # within a percent of the base: the iteration has converged (a worse step is tried again below)
@@ -267,18 +268,13 @@ def _first_k_step(gp: GeneralizedPlant, design: DKIterationDesign, k_step, n_blo
 
 
 def _fit_weight(v: VerificationResult) -> np.ndarray:
-    """Fit weight: the mu upper bound, with extra weight where it is within a few percent of its peak.
+    """Fit weight: the mu upper bound (the fit is best where mu is large).
 
-    The next K step's gamma is set near the mu peak; a fit that is accurate there and loose where mu
-    is small costs little (issue 16: fit where it matters).
+    Tried and measured against this (issue 16, "fit where it matters"): three times the weight where mu
+    is within 5 % of its peak took the ball's second iteration from mixed mu 0.792 to 0.814 (hand
+    initial_d), so the plain bound stays.
     """
-    mu = np.asarray(v.mu_upper, dtype=float)
-    top = float(np.max(mu)) if mu.size else 1.0
-    near = mu >= (1.0 - NEAR_PEAK) * top
-    return mu * np.where(near, NEAR_PEAK_WEIGHT, 1.0)
-
-
-NEAR_PEAK, NEAR_PEAK_WEIGHT = 0.05, 3.0
+    return np.asarray(v.mu_upper, dtype=float)
 
 
 DECADES_AROUND_PEAK = 3.0
