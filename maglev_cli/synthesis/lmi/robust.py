@@ -46,6 +46,7 @@ from maglev_cli.synthesis.lmi import core as lmi_core
 from maglev_cli.synthesis.lmi import dynamic as lmi_dynamic
 from maglev_cli.synthesis.lmi.check import close_uncertainty, robust_performance_check
 from maglev_cli.synthesis.lmi.scaling import ScaledPlant, prepare
+from maglev_cli.synthesis.lmi.symmetry import find_split
 from maglev_cli.synthesis.lmi.weights import absorb_control_weight
 
 SOLVERS = ("CLARABEL", "SCS")
@@ -389,16 +390,49 @@ def hinf_lmi(
         return dataclasses.replace(dual, controller=K, closed_loop_norm=norm, closed_loop_max_real_pole=worst_pole,
                                    time_s=time.perf_counter() - t0, notes=tuple(notes))
     absorbed = absorb_control_weight(P, 0, n_y, n_u) if absorb_weight else None
-    sp = prepare(absorbed.plant if absorbed else P, 0, n_y, n_u)
-    d = _synthesize(sp, gamma_margin=gamma_margin, eps=eps, solver_options=solver_options,
-                    what="H-infinity LMI synthesis")
-    K = sp.controller(*d.matrices)
+    K, d, notes = _design(absorbed.plant if absorbed else P, 0, n_y, n_u, None, gamma_margin=gamma_margin, eps=eps,
+                          solver_options=solver_options, what="H-infinity LMI synthesis")
     if absorbed:
         K = absorbed.controller(K)
     cl = lower_lft(P, K, n_y, n_u)
     norm, worst_pole = _verify_closed_loop(cl, d.gamma, norm_tolerance, "H-infinity LMI synthesis")
     return LMIResult(K, d.gamma, d.gamma_opt, norm, worst_pole, d.worst, d.solver, d.times,
-                     time.perf_counter() - t0, conditioning=d.conditioning, notes=sp.notes)
+                     time.perf_counter() - t0, conditioning=d.conditioning, notes=tuple(notes))
+
+
+def _design(plant: ct.StateSpace, n_p: int, n_y: int, n_u: int, blocks, **kw) -> tuple[ct.StateSpace, _Design, list]:
+    """The static-multiplier (or nominal) synthesis of ``plant``, split in two halves when it has a channel symmetry.
+
+    With a symmetry (:func:`~.symmetry.find_split`) each half is prepared and solved on its own and the two
+    controllers are joined; the certified gamma is the larger of the two (a block-diagonal certificate of the
+    whole), and so is gamma_opt (the invariant optimum of the whole is the larger half's).
+    """
+    one_block = blocks is None or (len(blocks) == 1 and blocks[0][1] == "real_scalar")
+    split = find_split(plant, n_p, n_y, n_u) if one_block else None
+    if split is None:
+        sp = prepare(plant, n_p, n_y, n_u, blocks=blocks)
+        d = _synthesize(sp, blocks=blocks, **kw)
+        return sp.controller(*d.matrices), d, list(sp.notes)
+    halves, controllers, notes = [], [], []
+    for name, half, (hp, hy, hu) in zip(("even", "odd"), split.halves, split.sizes):
+        hblocks = ((hp, "real_scalar"),) if n_p else None
+        sp = prepare(half, hp, hy, hu, blocks=hblocks)
+        d = _synthesize(sp, blocks=hblocks, **{**kw, "what": f"{kw['what']}, {name} half"})
+        halves.append(d)
+        controllers.append(sp.controller(*d.matrices))
+        notes.extend(f"{name} half: {note}" for note in sp.notes)
+    e, o = halves
+    notes.append(f"channel symmetry: solved as two problems of {split.halves[0].nstates} and "
+                 f"{split.halves[1].nstates} states (gamma_opt {e.gamma_opt:.6g} and {o.gamma_opt:.6g})")
+    multiplier = {}
+    if e.multiplier:
+        multiplier = {k: split.multiplier(e.multiplier[k], o.multiplier[k]) for k in e.multiplier}
+    worst = {k: max(e.worst[k], o.worst[k]) for k in e.worst}
+    solver = e.solver if e.solver == o.solver else f"{e.solver} / {o.solver}"
+    joined = _Design({}, np.zeros((0, 0)), max(e.gamma_opt, o.gamma_opt), max(e.gamma, o.gamma), solver,
+                     tuple(a + b for a, b in zip(e.times, o.times)), worst, (), max(e.conditioning, o.conditioning),
+                     multiplier)
+    return split.controller(*controllers), joined, notes
 
 
 def _transpose(G: ct.StateSpace) -> ct.StateSpace:
@@ -520,19 +554,21 @@ def robust_lmi_synthesis(
     blocks = tuple((b.n_w, b.kind) for b in structure.blocks)
     dynamic = lmi_dynamic.dynamic_multiplier(multipliers, multiplier_poles, time_varying, blocks)
     absorbed = absorb_control_weight(P, n_p, n_y, n_u) if absorb_weight else None
-    sp = prepare(absorbed.plant if absorbed else P, n_p, n_y, n_u, blocks=blocks)
     mult = None
     if dynamic is not None:
+        sp = prepare(absorbed.plant if absorbed else P, n_p, n_y, n_u, blocks=blocks)
         mult, sp = dynamic.on(sp)  # the multiplier's filter states join the disturbance filter
-    d = _synthesize(sp, gamma_margin=gamma_margin, eps=eps, solver_options=solver_options, what=what, blocks=blocks,
-                    multiplier=mult)
-    K = sp.controller(*d.matrices)
+        d = _synthesize(sp, gamma_margin=gamma_margin, eps=eps, solver_options=solver_options, what=what,
+                        blocks=blocks, multiplier=mult)
+        K, notes = sp.controller(*d.matrices), list(sp.notes)
+    else:
+        K, d, notes = _design(absorbed.plant if absorbed else P, n_p, n_y, n_u, blocks, gamma_margin=gamma_margin,
+                              eps=eps, solver_options=solver_options, what=what)
     if absorbed:
         K = absorbed.controller(K)
     M = lower_lft(P, K, n_y, n_u)  # [p; w] -> [q; z]
     nominal = close_uncertainty(M, n_p, np.zeros((n_p, n_p)))
     norm, worst_pole = _verify_closed_loop(nominal, d.gamma, norm_tolerance, what)
-    notes = list(sp.notes)
     if dynamic is not None:
         notes.append(dynamic.note(mult))
     else:
