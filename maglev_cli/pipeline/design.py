@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
+
 from maglev_cli.errors import MaglevError, SpecError
 from maglev_cli.model.build import build_plant, build_systems, design_system_overrides, disturbance_filters
 from maglev_cli.model.interconnect import GeneralizedPlant
@@ -215,7 +217,24 @@ def parameter_ranges(spec: Spec, plant: PlantModel) -> dict[str, UncertainParame
     return out
 
 
-def _worst_cases(gp: GeneralizedPlant, levels, ranges, progress: Progress):
+def block_labels(spec: Spec) -> dict[str, str]:
+    """How the worst-case lines name the spec's dynamic blocks given by kind (``input_multiplicative``, ...).
+
+    Parameters
+    ----------
+    spec : Spec
+        The validated spec.
+
+    Returns
+    -------
+    dict of str to str
+        Block name -> ``the input multiplicative block Delta_I`` (blocks of the plain kinds: absent).
+    """
+    plain = ("complex_scalar", "complex_full", "real_scalar")
+    return {b.name: f"the {b.kind.replace('_', ' ')} block {b.name}" for b in spec.uncertainty if b.kind not in plain}
+
+
+def _worst_cases(gp: GeneralizedPlant, levels, ranges, progress: Progress, labels=None):
     """Worst-case analysis of each ``level: (K_gp, verification)``; what cannot be computed becomes a note."""
     out, notes = {}, []
     for level, (K, v) in levels.items():
@@ -226,8 +245,9 @@ def _worst_cases(gp: GeneralizedPlant, levels, ranges, progress: Progress):
                 M = lower_lft(discrete_generalized_plant(gp, float(K.dt)), K, gp.n_y, gp.n_u)
             else:
                 M = closed_loop(gp, K)
-            w = worst_case_analysis(M, gp.structure, gp.performance_blocks, v, ranges)
-        except MaglevError as exc:
+            w = worst_case_analysis(M, gp.structure, gp.performance_blocks, v, ranges, labels)
+        except (MaglevError, np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
+            # an analysis on top of a verified design: its failure is reported, never fails the design
             notes.append(f"worst-case analysis ({level}) not computed: {exc}")
             progress(f"  worst case ({level}): not computed: {exc}")
             continue
@@ -248,7 +268,7 @@ def _worst_case_stage(spec: Spec, design, gp: GeneralizedPlant, plant: PlantMode
             except MaglevError:
                 continue  # not verified by mu either (the design's message says why)
         levels[level] = (K, v)
-    out, notes = _worst_cases(gp, levels, parameter_ranges(spec, plant), progress)
+    out, notes = _worst_cases(gp, levels, parameter_ranges(spec, plant), progress, block_labels(spec))
     return replace(result, worst_case=out, messages=tuple(result.messages) + tuple(notes))
 
 
@@ -307,7 +327,7 @@ def analyze_reference(spec: Spec, name: str, gp: GeneralizedPlant) -> ReferenceR
     if gp.structure is not None:
         worst, wnotes = _worst_cases(gp, {"full": (K, result.verification),
                                           "discrete": (result.discrete, result.discrete_verification)},
-                                     parameter_ranges(spec, plant), quiet)
+                                     parameter_ranges(spec, plant), quiet, block_labels(spec))
         result = replace(result, worst_case=worst, margin_notes=result.margin_notes + tuple(wnotes))
     for study in applicable(spec):
         result = study.run_reference(spec, result)

@@ -218,8 +218,9 @@ def close_perturbation(M: ct.StateSpace, rows_u: np.ndarray, cols_u: np.ndarray,
 # ----------------------------------------------------------------------------- describing a perturbation
 
 
-def _entries(structure: BlockStructure, delta: np.ndarray,
-             parameters: Mapping[str, UncertainParameter]) -> tuple[PerturbationEntry, ...]:
+def _entries(structure: BlockStructure, delta: np.ndarray, parameters: Mapping[str, UncertainParameter],
+             labels: Mapping[str, str] | None = None) -> tuple[PerturbationEntry, ...]:
+    labels = labels or {}
     out = []
     for b, rw, cz in zip(structure.blocks, structure.w_slices(), structure.z_slices()):
         value = np.asarray(delta[rw, cz])
@@ -239,9 +240,9 @@ def _entries(structure: BlockStructure, delta: np.ndarray,
                 continue
             text = f"{b.name} = {d.real:+.3g} (normalized, the modelled range is +-1)"
         elif b.is_scalar:
-            text = f"{b.name} with gain {gain:.3g}, phase {np.degrees(np.angle(d)):.0f} deg"
+            text = f"{labels.get(b.name, b.name)} with gain {gain:.3g}, phase {np.degrees(np.angle(d)):.0f} deg"
         else:
-            text = f"{b.name} with gain {gain:.3g}"
+            text = f"{labels.get(b.name, b.name)} with gain {gain:.3g}"
         out.append(PerturbationEntry(b.name, b.kind, d.real, d.imag, gain, text=text))
     return tuple(out)
 
@@ -388,6 +389,7 @@ def worst_case_analysis(
     performance_blocks: Sequence[int],
     verification: VerificationResult,
     parameters: Mapping[str, UncertainParameter] | None = None,
+    labels: Mapping[str, str] | None = None,
 ) -> WorstCaseResult:
     """Robust stability margin, destabilizing perturbation and worst-case gain of one closed loop.
 
@@ -404,6 +406,8 @@ def worst_case_analysis(
         The loop's mu analysis; its grid and robust-stability curves are reused.
     parameters : mapping of str to UncertainParameter, optional
         Real block name -> the physical parameter it is (for plain-words values).
+    labels : mapping of str to str, optional
+        Block name -> how to call it in words (e.g. ``the input multiplicative block Delta_I``).
 
     Returns
     -------
@@ -456,7 +460,7 @@ def worst_case_analysis(
     else:
         dest_omega, delta0, lower0, M0 = found
         margin_upper = 1.0 / lower0
-        dest = _entries(unc_struct, delta0, parameters)
+        dest = _entries(unc_struct, delta0, parameters, labels)
         MD = M0 @ delta0
         sv = np.linalg.svd(np.eye(MD.shape[0]) - MD, compute_uv=False)
         residual = float(sv[-1] / (1.0 + np.linalg.norm(MD, 2)))
@@ -527,7 +531,10 @@ def worst_case_analysis(
                 notes.append(f"a perturbation from the set at {w0:.4g} rad/s destabilizes the loop on its own "
                              "(the grid missed a robust-stability peak)")
                 continue
-            gain, peak = hinf_norm(cl)
+            try:
+                gain, peak = hinf_norm(cl)
+            except (ValueError, ArithmeticError):  # SLICOT refused this loop: the candidate is skipped
+                continue
             if gain > best[0]:
                 best[:] = [gain, delta, peak]
 
@@ -577,7 +584,7 @@ def worst_case_analysis(
                 notes.append(f"the worst perturbation peaks between grid points ({best_omega:.4g} rad/s): the upper "
                              "bound is certified there too")
     result.update(gain_lower=float(best_gain), gain_upper=float(max(upper, best_gain)), gain_omega=best_omega,
-                  gain_upper_omega=upper_omega, worst=_entries(unc_struct, best_delta, parameters))
+                  gain_upper_omega=upper_omega, worst=_entries(unc_struct, best_delta, parameters, labels))
     if best_gain > upper * (1 + 1e-6):
         notes.append(f"the worst perturbation's peak gain {best_gain:.4g} lies above the upper bound {upper:.4g} "
                      "certified on the grid: the upper bound shown is raised to it")
