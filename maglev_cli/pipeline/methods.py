@@ -83,7 +83,8 @@ class DesignMethod:
     uses_interconnection : bool
         Whether it designs on the spec's generalized plant (else on the plant and its weights).
     verified_by_mu : bool
-        Whether its controllers are verified by mu of the spec's structure (``maglev analyze`` re-runs that).
+        Whether its controllers are verified by mu of the spec's structure when the spec has one (loop shaping:
+        through the feedback part, :func:`maglev_cli.verification.robustness.loop_shaping_controller`).
     lmi : bool
         Whether it is an LMI method (``maglev analyze`` re-checks it at its gamma).
     """
