@@ -42,31 +42,46 @@ window.addEventListener('error', e => console.error('PAGE ERROR ' + e.message));
 window.addEventListener('load', () => {
   const imgs = Array.from(document.images);
   const broken = imgs.filter(i => !i.complete || i.naturalWidth === 0).length;
-  document.title = 'IMAGES ' + imgs.length + ' BROKEN ' + broken;
+  // a table wider than the page must scroll inside its own box, never widen the page
+  const page = document.documentElement;
+  const overflow = Math.max(0, page.scrollWidth - page.clientWidth);
+  const loose = Array.from(document.querySelectorAll('table')).filter(t => {
+    const box = t.parentElement.getBoundingClientRect(), r = t.getBoundingClientRect();
+    return r.right > box.right + 1 && getComputedStyle(t.parentElement).overflowX === 'visible';
+  }).length;
+  document.title = 'IMAGES ' + imgs.length + ' BROKEN ' + broken + ' OVERFLOW ' + overflow + ' LOOSE ' + loose;
   document.body.setAttribute('data-checked', document.title);
 });
 </script>
 """
 
 
-def test_report_renders_in_chromium(small_run, tmp_path):
+def _render(report_path: Path, tmp_path: Path) -> tuple[str, int, int]:
+    """The report in headless Chromium at 1280 px: (html, images, broken); fails on a page error or overflow."""
     browser = _chromium()
     if browser is None:
         pytest.skip("no Chromium on this machine (Debian package 'chromium'; the Makefile installs it for CI)")
-    html = Path(small_run.report_path).read_text(encoding="utf-8")
+    html = Path(report_path).read_text(encoding="utf-8")
     # The same page with a checker appended: counts the images the browser decoded.
     probe = tmp_path / "probe.html"
     probe.write_text(html.replace("</body>", CHECK_SCRIPT + "</body>"), encoding="utf-8")
     proc = subprocess.run(
         [browser, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr", "--v=0",
-         "--virtual-time-budget=5000", "--dump-dom", probe.as_uri()],
+         "--window-size=1280,1000", "--virtual-time-budget=5000", "--dump-dom", probe.as_uri()],
         capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-2000:]
     page_errors = [line for line in proc.stderr.splitlines() if "PAGE ERROR" in line or "Uncaught" in line]
     assert page_errors == []
-    m = re.search(r'data-checked="IMAGES (\d+) BROKEN (\d+)"', proc.stdout)
+    m = re.search(r'data-checked="IMAGES (\d+) BROKEN (\d+) OVERFLOW (\d+) LOOSE (\d+)"', proc.stdout)
     assert m, "the checker did not run: " + proc.stdout[:500]
-    n_images, n_broken = int(m.group(1)), int(m.group(2))
+    n_images, n_broken, overflow, loose = (int(g) for g in m.groups())
+    assert overflow == 0, f"the page scrolls sideways by {overflow} px (a table or figure wider than the page)"
+    assert loose == 0, f"{loose} tables run past their box without a scroll container"
+    return html, n_images, n_broken
+
+
+def test_report_renders_in_chromium(small_run, tmp_path):
+    html, n_images, n_broken = _render(small_run.report_path, tmp_path)
     assert n_broken == 0
     # beam_small: hinf (mu, margins-free figures: controller, 1 time-response case, Hankel) and dk (iterations,
     # D scalings, mu, controller, time response), reference K1 (mu, controller), loop functions.
@@ -131,3 +146,31 @@ def test_margins_of_discrete_controllers_and_references_stored(small_run):
             assert ld.disk_alpha == pytest.approx(lf.disk_alpha, rel=0.1)
     html = Path(small_run.report_path).read_text(encoding="utf-8")
     assert html.count("Stability margins") >= 3  # hinf, dk and the reference K1
+
+
+# Ball: real parameter blocks (mixed mu), D-K iterations, the nonlinear study's time responses, a reference;
+# stage: a two-degree-of-freedom loop-shaping design on the 6-input, 5-output plant (no mu), discretized.
+REPORTS = {
+    "ball_small": ({"mu bounds of dk", "mu per iteration of dk", "controller Bode plot of dk",
+                    "time responses of dk (nominal)", "time responses of dk (nonlinear_X4.0mm)", "mu bounds of K_hat",
+                    "controller Bode plot of K_hat", "loop functions"}, ("D-K iterations", "Stability margins")),
+    "stage_small": ({"controller Bode plot of tdf_eq25", "time responses of tdf_eq25 (nominal)", "loop functions"},
+                    ("Stability margins",)),
+}
+
+
+@pytest.mark.parametrize("name", [pytest.param("ball_small", marks=pytest.mark.slow), "stage_small"])
+def test_ball_and_stage_reports_render_in_chromium(name, tmp_path):
+    if _chromium() is None:
+        pytest.skip("no Chromium on this machine (Debian package 'chromium'; the Makefile installs it for CI)")
+    out = run_design_file(ROOT / "tests" / "data" / f"{name}.yaml", tmp_path / "out")
+    html, n_images, n_broken = _render(out.report_path, tmp_path)
+    assert n_broken == 0 and n_images == len(re.findall(r"<img ", html))
+    expected, headings = REPORTS[name]
+    alts = set(re.findall(r'<img [^>]*alt="([^"]+)"', html))
+    assert expected <= alts, expected - alts
+    for heading in headings:
+        assert heading in html
+    if name == "stage_small":
+        # the 2-DOF design's loop functions are computed (its y columns, negated, close the loop)
+        assert "loop functions not computed" not in html
