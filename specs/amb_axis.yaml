@@ -24,7 +24,7 @@ systems:
   W_perf:                       # on S: 100 at DC, crossing 1 near 200 rad/s, 0.5 at high frequency
     corners: {gain: 100.0, zeros: [400.0], poles: [2.0]}
   W_ls:                         # loop-shaping pre-compensator (design loopshape)
-    zpk: {gain: 5.0e+4, zeros: [-200.0], poles: [-1.0]}
+    zpk: {gain: 1.2e+5, zeros: [-120.0], poles: [-1.0]}
 
 interconnection:
   exogenous: [w_perf]
@@ -73,8 +73,10 @@ designs:
   loopshape:
     method: loop_shaping
     description: >
-      McFarlane-Glover 1-DOF loop shaping; W1 = 5e4 (s + 200) / (s + 1): |G W1| crosses 1 near
-      1000 rad/s (about twice the unstable pole), integral-like action below 1 rad/s
+      McFarlane-Glover 1-DOF loop shaping; W1 = 1.2e5 (s + 120) / (s + 1): |G W1| crosses 1 near
+      1600 rad/s (above twice the unstable pole), integral-like action below 1 rad/s. Not designed
+      for the uncertainty model: mu verification shows how far it is from the RP spec (of the W1 tried,
+      5e4 (s + 200), 8e4 (s + 150), 3e4 (s + 300) and this one, this had the lowest mu, 1.06)
     W1: W_ls
     reduce: {method: balanced_truncation, order: 2}   # the shaped-plant part (3 states); W1 re-attached
     discretize: {dt: 100.0e-6}
