@@ -63,3 +63,71 @@ def test_assumption_messages():
     assert any("D12" in p for p in problems)
     with pytest.raises(SynthesisError, match="assumptions do not hold"):
         hinf_synthesis(P, 1, 1)
+
+
+def _glover_additive_problem(n_stable: int, seed: int):
+    """A 2x2 plant G with three unstable poles and ``n_stable`` stable ones, in the additive-robustness
+    problem (z = u, y = -(G u + w)), and its exact optimum.
+
+    Glover (1986), "Robust stabilization of linear multivariable systems: relations to approximation",
+    Int. J. Control 43: min over stabilizing K of ||K (I + G K)^-1|| = 1 / sigma_min, the smallest Hankel
+    singular value of the stable mirror G_u(-s) of G's antistable part. The Hankel values come from two
+    Lyapunov equations here, independent of the synthesis under test.
+    """
+    import scipy.linalg
+
+    rng = np.random.default_rng(seed)
+    Au = np.array([[0.3, 2.0, 0.0], [-2.0, 0.3, 0.0], [0.0, 0.0, 1.5]])
+    As = np.diag(-10 ** rng.uniform(-1, 2, n_stable))
+    Q, _ = np.linalg.qr(rng.standard_normal((n_stable, n_stable)))
+    As = Q @ As @ Q.T
+    Bu, Bs = rng.standard_normal((3, 2)), rng.standard_normal((n_stable, 2))
+    Cu, Cs = rng.standard_normal((2, 3)), rng.standard_normal((2, n_stable))
+    A = scipy.linalg.block_diag(Au, As)
+    B, C = np.vstack([Bu, Bs]), np.hstack([Cu, Cs])
+    n = A.shape[0]
+    # inputs [w (2); u (2)], outputs [z = u (2); y = -(C x + w) (2)]
+    P = state_space(A, np.hstack([np.zeros((n, 2)), B]), np.vstack([np.zeros((2, n)), -C]),
+                    np.block([[np.zeros((2, 2)), np.eye(2)], [-np.eye(2), np.zeros((2, 2))]]))
+    # mirror of the antistable part: (-Au, Bu, -Cu), stable
+    Wc = scipy.linalg.solve_continuous_lyapunov(-Au, -Bu @ Bu.T)
+    Wo = scipy.linalg.solve_continuous_lyapunov(-Au.T, -Cu.T @ Cu)
+    hsv = np.sqrt(np.abs(np.linalg.eigvals(Wc @ Wo)))
+    return P, 1.0 / hsv.min()
+
+
+@pytest.mark.parametrize("n_stable", [7, 37])
+def test_optimal_gamma_of_glover_1986_benchmark_within_0_1_percent(n_stable):
+    """Orders 10 and 40 of the Glover (1986) family: the Riccati bisection's optimum within 0.1 % of the exact
+    value (issue 16: regular problems), and a design at 1.001 x gamma_opt accepted as it is (no fallback
+    note) with its achieved norm (AB13DD, once) at most that level within the bisection's tolerance."""
+    P, exact = _glover_additive_problem(n_stable, seed=n_stable)
+    r = hinf_synthesis(P, 2, 2, "optimal", gamma_margin=1e-3, gamma_tolerance=1e-4)
+    assert r.gamma_optimal == pytest.approx(exact, rel=1e-3)
+    assert r.gamma_optimal >= exact * (1 - 1e-6)  # never below the optimum: no controller achieves that
+    assert r.gamma == pytest.approx(1.001 * r.gamma_optimal, rel=1e-12) and not r.notes
+    assert exact * (1 - 1e-6) <= r.closed_loop_norm <= r.gamma * (1 + 1e-4)
+    assert r.closed_loop_max_real_pole < 0
+    assert r.bisection_steps <= 20
+
+
+def test_riccati_conditions_are_monotone_around_the_optimum():
+    """Issue 16: judged by the achieved norm, gammas just above the optimum were rejected while a larger one was
+    accepted. By the Riccati conditions, every level from 1.0005 x the exact optimum up is feasible and every
+    level below 0.9995 x is not (Glover 1986 family, order 10)."""
+    from maglev_cli.synthesis.hinf import _lower_bound, _riccati_conditions, _scale_plant
+
+    P, exact = _glover_additive_problem(7, seed=7)
+    sc = _scale_plant(P, 2, 2)
+    lower = _lower_bound(P, 2, 2)
+    for f in (1.0005, 1.001, 1.002, 1.005, 1.01, 1.1, 2.0, 10.0):
+        assert _riccati_conditions(sc.P, 2, 2, f * exact, lower).ok, f
+    for f in (0.9995, 0.999, 0.99, 0.9, 0.5):
+        r = _riccati_conditions(sc.P, 2, 2, f * exact, lower)
+        assert not r.ok and r.why, f
+
+
+def test_fixed_gamma_failure_names_the_riccati_condition(beam_gp):
+    """Below the optimum the message says which existence condition fails, besides SB10FD's own reason."""
+    with pytest.raises(SynthesisError, match="Riccati conditions: .*(rho\\(X Y\\)|Riccati|semidefinite)"):
+        hinf_synthesis(beam_gp.system, 1, 1, 1.0)

@@ -1,12 +1,20 @@
-"""H-infinity synthesis by Riccati equations, with our own gamma bisection.
+"""H-infinity synthesis by Riccati equations, with our own gamma search.
 
 SLICOT's SB10FD (through slycot) computes the central controller of Glover
 and Doyle (1988) for a given gamma. We do not rely on SB10AD's internal gamma
-search, which can stop at a wrong value: the optimal level is found here by
-bisection on ``log(gamma)``, and a gamma counts as achievable only if SB10FD
-succeeds *and* the closed loop it gives is stable with an H-infinity norm (recomputed
-with AB13DD) at most gamma. The design itself is made slightly above the
-optimum (``(1 + margin) * gamma_opt``), where the controller is well conditioned.
+search, which judges a level by the closed loop's stability and can stop at a
+wrong value. The optimal level is found here from the Riccati existence
+conditions alone (stabilizing X, Y >= 0, rho(X Y) < gamma^2, for the general
+D11 case, :func:`_riccati_conditions`): no controller and no norm per
+candidate, a monotone test, and a secant on ``gamma^2 / rho(X Y)`` that needs
+5-10 candidates where a bisection needs 15-20 (:func:`_optimal_gamma`). Why
+our own Riccati code: SB10FD/SB10QD do not return X and Y, and scipy's
+``solve_continuous_are`` works on a larger pencil and does not report the
+stable subspace's conditioning. The design itself is made slightly above the
+optimum (``(1 + margin) * gamma_opt``), where the controller is well
+conditioned; its closed loop is then checked once: stable, and the norm
+(AB13DD) at most the level within the search's tolerance (SLICOT's
+near-optimal central controllers overshoot their level by ~1e-5 relative).
 
 Badly scaled plants (the beam mixes 1e-7 and 1e9) are balanced before the
 solve: a diagonal state similarity (SLICOT TB01ID) and a scaling of the
@@ -23,6 +31,7 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 import scipy.linalg as sla
+import scipy.linalg.lapack as _lapack
 import slycot
 
 from maglev_cli.errors import SynthesisError
@@ -42,7 +51,8 @@ class HinfResult:
     gamma_optimal : float or None
         Optimal level found by bisection (None for a fixed-gamma design).
     closed_loop_norm : float
-        H-infinity norm of ``F_l(P, K)``, recomputed after synthesis.
+        Achieved H-infinity norm of ``F_l(P, K)`` (AB13DD, computed once on the
+        final controller); ``gamma_optimal`` is the Riccati conditions' optimum.
     closed_loop_max_real_pole : float
         Largest real part of the closed-loop poles (negative: stable).
     bisection_steps : int
@@ -212,6 +222,177 @@ def _unscale_controller(Ks: ct.StateSpace, sc: _Scaled) -> ct.StateSpace:
     return state_space(Ks.A, Bk, Ck, Dk)
 
 
+# ----------------------------------------------------------------------------- Riccati existence conditions
+
+
+@dataclass(frozen=True)
+class _Feasibility:
+    ok: bool
+    ratio: float | None  # rho(X Y) / gamma^2 when X and Y exist and are positive semidefinite
+    why: str = ""
+
+
+def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
+    """``X = Ric(H)`` of the general-D11 Hamiltonian (Glover and Doyle 1988; Zhou, Doyle and Glover 1996,
+    section 17.3) for ``(A, [B1 B2], C1, [D11 D12])``, or the reason it does not exist.
+
+    ``R = D1' D1 - diag(gamma^2 I_m1, 0)``, ``H = [[A - Bb R^-1 D1' C1, -Bb R^-1 Bb'],
+    [-C1' (I - D1 R^-1 D1') C1, -(A - Bb R^-1 D1' C1)']]``: X spans the stable invariant subspace (real
+    Schur form, ordered). Called with the dual data for Y. The formula is invariant under an invertible
+    change of the control coordinates and an orthogonal one of z, so D12 need not be normalized.
+    """
+    n = A.shape[0]
+    R = D1.T @ D1
+    R[:m1, :m1] -= gamma**2 * np.eye(m1)
+    try:
+        F = np.linalg.solve(R, np.hstack([D1.T @ C1, Bb.T]))
+    except np.linalg.LinAlgError:
+        return None, "R singular"
+    if not np.all(np.isfinite(F)):
+        return None, "R singular"
+    Ah = A - Bb @ F[:, :n]
+    G = Bb @ F[:, n:]
+    Q = C1.T @ C1 - (C1.T @ D1) @ F[:, :n]
+    H = np.empty((2 * n, 2 * n), order="F")
+    H[:n, :n] = Ah
+    H[:n, n:] = -0.5 * (G + G.T)
+    H[n:, :n] = -0.5 * (Q + Q.T)
+    H[n:, n:] = -Ah.T
+    # LAPACK directly (dgees ordered, dgetrf/dgecon/dgetrs): the bisection calls this twice per candidate and
+    # scipy's wrappers cost more than the O(n^3) work itself at tens of states.
+    _, sdim, wr, _, U, _, info = _lapack.dgees(_open_left_half, H, compute_v=1, sort_t=1, lwork=max(1, 8 * n),
+                                               overwrite_a=1)
+    if info != 0 or sdim != n or np.min(np.abs(wr)) <= 1e-10 * max(1.0, float(np.abs(wr).max())):
+        return None, "Hamiltonian has eigenvalues on the imaginary axis"
+    U1t = np.asfortranarray(U[:n, :n].T)
+    lu, piv, info = _lapack.dgetrf(U1t)
+    if info != 0:
+        return None, "stable subspace not a graph (X unbounded)"
+    rcond, _ = _lapack.dgecon(lu, float(np.abs(U1t).sum(axis=0).max()), norm="1")
+    if rcond < 1e-12:
+        return None, "stable subspace not a graph (X unbounded)"
+    Xt, _ = _lapack.dgetrs(lu, piv, U[n:, :n].T)  # X U1 = U2  <=>  U1' X' = U2'
+    return 0.5 * (Xt + Xt.T), ""
+
+
+def _open_left_half(re: float, im: float) -> bool:
+    return re < 0.0
+
+
+def _riccati_conditions(P: ct.StateSpace, n_y: int, n_u: int, gamma: float, lower: float) -> _Feasibility:
+    """Whether a stabilizing controller with ``||F_l(P, K)|| < gamma`` exists, by the Riccati conditions.
+
+    (i) gamma above the D11 bound (``lower``, Parrott); (ii) X = Ric(H_X) exists, X >= 0; (iii) Y =
+    Ric(J_Y) exists, Y >= 0; (iv) rho(X Y) < gamma^2 (Glover and Doyle 1988; Zhou, Doyle and Glover
+    1996, Robust and Optimal Control, ch. 17, the general case; SB10QD / SB10RD inside SB10AD solve the
+    same two Riccati equations, SB10AD then judges the level by the closed loop's poles). Cost: two
+    ordered real Schur forms of order 2n and one eigenvalue problem of order n, about a third of an
+    SB10FD call and far below a norm computation of the closed loop.
+    """
+    if not gamma > lower * (1.0 + 1e-12):
+        return _Feasibility(False, None, f"gamma {gamma:.6g} not above the D11 bound {lower:.6g}")
+    A, B, C, D = abcd(P)
+    n_w = P.ninputs - n_u
+    n_z = P.noutputs - n_y
+    X, why = _stabilizing_solution(A, B, C[:n_z], D[:n_z], n_w, gamma)
+    if X is None:
+        return _Feasibility(False, None, f"X Riccati: {why}")
+    Y, why = _stabilizing_solution(A.T, C.T, B[:, :n_w].T, D[:, :n_w].T, n_z, gamma)
+    if Y is None:
+        return _Feasibility(False, None, f"Y Riccati: {why}")
+    # X(gamma) grows (in the semidefinite order) as gamma falls, so a real loss of definiteness is an
+    # eigenvalue through infinity, back from large negative values: a negative eigenvalue that is tiny against
+    # the largest is rounding (the beam's Y has -2e-12 against 6e-6 at every gamma).
+    for name, M in (("X", X), ("Y", Y)):
+        ev = np.linalg.eigvalsh(M)
+        if ev.size and ev[0] < -1e-5 * max(abs(ev[-1]), abs(ev[0]), 1e-300):
+            return _Feasibility(False, None, f"{name} not positive semidefinite (eigenvalue {ev[0]:.3g})")
+    rho = float(np.max(np.abs(np.linalg.eigvals(X @ Y)))) if X.size else 0.0
+    ratio = rho / gamma**2
+    if not np.isfinite(ratio):
+        return _Feasibility(False, None, "rho(X Y) not finite")
+    if ratio >= 1.0:
+        return _Feasibility(False, ratio, f"rho(X Y) = {ratio:.6g} gamma^2 >= gamma^2")
+    return _Feasibility(True, ratio)
+
+
+def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
+    """Smallest gamma meeting the Riccati conditions, to ``tolerance`` relative: (gamma_opt, steps, why).
+
+    A bracket [lo, hi] on log(gamma), hi always feasible. Two facts shrink it faster than plain bisection:
+    X(gamma) and Y(gamma) do not increase with gamma, so a feasible gamma with rho(X Y) = r proves
+    gamma_opt >= sqrt(r) (a lower end for free); and gamma^2 / rho(X Y) is smooth and nearly linear
+    in gamma where X and Y exist, so a secant on it (the last infeasible and feasible points, or an
+    extrapolation from the two last feasible ones) replaces most bisection steps.
+    Candidates stay inside the bracket and at least a third of the tolerance from its ends; after two
+    steps that did not halve the bracket the next one bisects.
+    """
+    lower = _lower_bound(P, n_y, n_u)
+    steps = 0
+    last_why = ""
+    lo = lower  # infeasible (or the D11 bound, or proved below the optimum)
+    hi = None
+    # (gamma, gamma^2 / rho(X Y) - 1) of the last infeasible point where X, Y exist (< 0), of the last
+    # feasible point (> 0) and of the feasible one before it.
+    inf_pt: tuple[float, float] | None = None
+    feas_pt: tuple[float, float] | None = None
+    feas_prev: tuple[float, float] | None = None
+
+    def evaluate(g: float) -> bool:
+        nonlocal lo, hi, inf_pt, feas_pt, feas_prev, last_why
+        r = _riccati_conditions(P, n_y, n_u, g, lower)
+        if r.ok:
+            hi = g
+            if r.ratio > 0:
+                feas_prev, feas_pt = feas_pt, (g, 1.0 / r.ratio - 1.0)
+                lo = max(lo, math.sqrt(r.ratio) * g * (1.0 - 1e-9))
+        else:
+            last_why = r.why
+            lo = max(lo, g)
+            if r.ratio:
+                inf_pt = (g, 1.0 / r.ratio - 1.0)
+        return r.ok
+
+    g = max(1.0, 2.0 * lower)
+    while steps < max_steps:
+        steps += 1
+        if evaluate(g):
+            break
+        g *= 10.0
+    if hi is None:
+        raise SynthesisError(
+            f"no achievable gamma up to {g / 10.0:.3g} within {max_steps} steps (last failure: {last_why}); "
+            "check the weights and the interconnection"
+        )
+    if lo <= 0.0:
+        lo = hi / 1e6
+    stalls = 0
+    while math.log(hi / lo) > tolerance and steps < max_steps:
+        steps += 1
+        t_lo, t_hi = math.log(lo), math.log(hi)
+        w = t_hi - t_lo
+        t = 0.5 * (t_lo + t_hi)
+        # Secant on psi(gamma) = gamma^2 / rho(X Y) - 1 (zero at the optimum when rho(X Y) limits it): psi is
+        # nearly linear in gamma also where X or Y blows up at the optimum (rho ~ 1 / (gamma - gamma_Y)).
+        # Across the root when both sides are known, else extrapolated from the two last feasible points.
+        pair = (inf_pt, feas_pt) if inf_pt is not None and feas_pt is not None else (feas_prev, feas_pt)
+        if pair[0] is not None and pair[1] is not None and stalls < 2:
+            (ga, fa), (gb, fb) = pair
+            if fa != fb and ga != gb:
+                root = gb - fb * (gb - ga) / (fb - fa)
+                t = math.log(root) if root > 0 else t_lo
+            guard = max(tolerance / 3.0, 0.02 * w)
+            t = min(max(t, t_lo + guard), t_hi - guard) if 2 * guard < w else 0.5 * (t_lo + t_hi)
+        evaluate(math.exp(t))
+        stalls = stalls + 1 if math.log(hi / lo) > 0.6 * w else 0
+    if math.log(hi / lo) > tolerance:
+        raise SynthesisError(
+            f"gamma bisection did not converge in {max_steps} steps (bracket [{lo:.6g}, {hi:.6g}]); "
+            "raise max_bisection_steps or gamma_tolerance"
+        )
+    return hi, steps, last_why
+
+
 # ----------------------------------------------------------------------------- synthesis
 
 
@@ -267,9 +448,12 @@ def hinf_synthesis(
     gamma_margin : float
         Relative margin above the optimum for the final design.
     gamma_tolerance : float
-        Relative width of the final bisection bracket.
+        Relative width of the final bracket of the gamma search; also the
+        relative amount by which the final controller's achieved norm may
+        exceed its level.
     max_bisection_steps : int
-        Bound on SB10FD calls during the search (bracketing included).
+        Bound on the candidates of the gamma search (Riccati tests, bracketing
+        included).
     check : bool
         Check the standard assumptions first.
 
@@ -295,83 +479,50 @@ def hinf_synthesis(
             raise SynthesisError("H-infinity assumptions do not hold: " + "; ".join(problems))
     verify_tol = 1e-6
 
-    def attempt(g: float):
+    def attempt(g: float, tol: float = verify_tol):
         K = _central_controller(sc, n_y, n_u, g)
         if isinstance(K, str):
             return None, K, math.nan, math.inf
-        ok, worst, norm, why = _verify(P, K, n_y, n_u, g, verify_tol)
+        ok, worst, norm, why = _verify(P, K, n_y, n_u, g, tol)
         return (K if ok else None), why, worst, norm
 
     if gamma != "optimal":
         g = float(gamma)
         K, why, worst, norm = attempt(g)
         if K is None:
+            r = _riccati_conditions(sc.P, n_y, n_u, g, _lower_bound(P, n_y, n_u))
+            if not r.ok:
+                why = f"{why}; Riccati conditions: {r.why}"
             raise SynthesisError(
                 f"no admissible controller at gamma = {g:.6g} ({why}); raise gamma or use gamma: optimal "
                 "to find the achievable level"
             )
         return HinfResult(K, g, None, norm, worst, 0, time.perf_counter() - t0)
 
-    # Bracket the optimum: grow from a feasible-looking start, then bisect on log(gamma).
-    steps = 0
-    hi = max(1.0, _lower_bound(P, n_y, n_u))
-    best = None
-    while steps < max_bisection_steps:
-        steps += 1
-        K, why, worst, norm = attempt(hi)
-        if K is not None:
-            best = (hi, K, worst, norm)
-            break
-        hi *= 4.0
-    if best is None:
-        raise SynthesisError(
-            f"no achievable gamma up to {hi:.3g} within {max_bisection_steps} steps (last failure: {why}); "
-            "check the weights and the interconnection"
-        )
-    lo = max(_lower_bound(P, n_y, n_u), 0.0)
-    if lo <= 0 or lo >= hi:
-        lo = hi / 2.0
-        while steps < max_bisection_steps:
-            steps += 1
-            K, why, worst, norm = attempt(lo)
-            if K is None:
-                break
-            best = (lo, K, worst, norm)
-            hi, lo = lo, lo / 2.0
-            if lo < 1e-12:
-                break
-    while hi / lo - 1.0 > gamma_tolerance and steps < max_bisection_steps:
-        steps += 1
-        mid = math.sqrt(lo * hi)
-        K, why, worst, norm = attempt(mid)
-        if K is not None:
-            hi = mid
-            best = (mid, K, worst, norm)
-        else:
-            lo = mid
-    if hi / lo - 1.0 > gamma_tolerance:
-        raise SynthesisError(
-            f"gamma bisection did not converge in {max_bisection_steps} steps (bracket [{lo:.6g}, {hi:.6g}]); "
-            "raise max_bisection_steps or gamma_tolerance"
-        )
-    gamma_opt = hi
+    # The optimum by the Riccati existence conditions on the balanced plant (no controller, no norm per
+    # candidate); the controller once at the design level, its achieved norm checked once.
+    gamma_opt, steps, _ = _optimal_gamma(sc.P, n_y, n_u, gamma_tolerance, max_bisection_steps)
     g = gamma_opt * (1.0 + gamma_margin)
-    K, why, worst, norm = attempt(g)
+    # SLICOT's central controllers near the optimum overshoot their level by ~1e-5 relative: the norm check
+    # allows the bisection's own tolerance (a level within it of the optimum is what the search promises).
+    check_tol = max(gamma_tolerance, verify_tol)
+    K, why, worst, norm = attempt(g, check_tol)
     notes: tuple[str, ...] = ()
     if K is None:
         # Mathematically every gamma above the optimum is achievable; numerically SB10FD can fail on an
-        # ill-conditioned plant at one gamma and succeed next to it. Try a little higher, then fall back
-        # on the verified controller of the bisection's upper end.
+        # ill-conditioned plant at one gamma and succeed next to it. Try a little higher.
         for factor in (1.02, 1.05, 1.1):
-            g2 = gamma_opt * (1.0 + gamma_margin) * factor
-            K, why2, worst, norm = attempt(g2)
+            g2 = g * factor
+            K, why2, worst, norm = attempt(g2, check_tol)
             if K is not None:
                 notes = (f"SB10FD failed at gamma = {g:.6g} ({why}); designed at {g2:.6g}",)
                 g = g2
                 break
         else:
-            g, K, worst, norm = best
-            notes = (f"SB10FD failed above the optimum ({why}); kept the verified controller at gamma = {g:.6g}",)
+            raise SynthesisError(
+                f"the Riccati conditions hold down to gamma = {gamma_opt:.6g}, but no verified controller was "
+                f"found up to {g * 1.1:.6g} (at {g:.6g}: {why}); raise gamma_margin, or scale the plant"
+            )
     return HinfResult(K, g, gamma_opt, norm, worst, steps, time.perf_counter() - t0, notes)
 
 
