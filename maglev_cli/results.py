@@ -392,6 +392,8 @@ class DesignResult:
     margins: Mapping[str, MarginsResult] = field(default_factory=dict)  # by level (full, reduced)
     worst_case: Mapping[str, WorstCaseResult] = field(default_factory=dict)  # by level (verification/worstcase.py)
     verdict: tuple[RequirementCheck, ...] = ()  # every requirement at every level (verification/requirements.py)
+    # a design with its own systems or r: its generalized plant (designs/<d>/generalized_plant); None: the shared one
+    generalized_plant: GeneralizedPlantRecord | None = None
 
 
 @dataclass(frozen=True)

@@ -157,6 +157,8 @@ class DesignData:
     verdict: "VerdictData | None" = None  # designs/<d>/verdict (None in files written before verdicts)
     margins: dict = field(default_factory=dict)  # level -> MarginsResult (designs/<d>/margins; absent: empty)
     worst_case: dict = field(default_factory=dict)  # level -> WorstCaseResult (designs/<d>/worst_case; absent: empty)
+    # designs/<d>/generalized_plant: a design's own P (its systems or r); None: the shared /generalized_plant applies
+    generalized_plant: GeneralizedPlantRecord | None = None
 
     @property
     def method(self) -> str | None:
@@ -417,11 +419,12 @@ def _read_design(group, name, kind) -> DesignData:
             problems.append(f"{L.VERDICT}: {exc}")
     margins = _optional(read_margins, _group(group, MARGINS), problems, MARGINS) or {}
     worst_case = _optional(read_worst_case, _group(group, WORST_CASE), problems, WORST_CASE) or {}
+    own_gp = _optional(read_generalized_plant, _group(group, GENERALIZED_PLANT), problems, GENERALIZED_PLANT)
     attrs = _attrs(group)
     scalings = attrs.get(L.SCALINGS) if kind == "design" and attrs.get(L.METHOD) == DK_METHOD else None
     return DesignData(name, kind, attrs, controllers, hsv, iterations, verification, simulations, problems,
                       studies, None if scalings is None else str(scalings), reference_discrete, verdict,
-                      margins, worst_case)
+                      margins, worst_case, own_gp)
 
 
 def _read_verdict(group) -> VerdictData:

@@ -191,6 +191,8 @@ def _write_design(group: h5py.Group, d: DesignResult) -> None:
         write_margins(group.create_group(f"{MARGINS}/{level}"), m)
     for level, w in getattr(d, "worst_case", {}).items():
         write_worst_case(group.create_group(f"{WORST_CASE}/{level}"), w, summary_line(w))
+    if d.generalized_plant is not None:  # the design's own (its systems or r), beside the shared /generalized_plant
+        write_generalized_plant(group.create_group(GENERALIZED_PLANT), d.generalized_plant)
     for study_name, values in d.studies.items():
         _write_study(group.create_group(study_name), values)
     if d.stage_times:

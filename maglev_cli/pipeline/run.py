@@ -9,7 +9,7 @@ that writes (through :mod:`maglev_cli.artifacts` and the report).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from maglev_cli import artifacts
@@ -154,6 +154,8 @@ def _design_outcome(spec: Spec, name: str, plant, gp_shared, progress: Progress,
         own = d.systems or getattr(d, "r", None) is not None
         gp = build_generalized_plant(spec, plant, name) if own and spec.interconnection else gp_shared
         result = run_design(spec, name, gp, plant, progress)
+        if gp is not gp_shared and gp is not None:  # stored with the design: mu can be recomputed from the file
+            result = replace(result, generalized_plant=generalized_plant_record(spec, gp, name))
         if spec.monte_carlo is not None:  # sampled uncertainty, on the same runner as the sweeps
             result = monte_carlo_stage(spec, result, gp, runner, progress)
         return "ok", result, time.perf_counter() - t0
@@ -184,15 +186,17 @@ def design_worker(job: DesignJob):
     gp_shared = build_generalized_plant(job.spec, plant) if job.spec.interconnection is not None else None
     return _design_outcome(job.spec, job.name, plant, gp_shared, quiet, SerialRunner())
 
-def generalized_plant_record(spec: Spec, gp) -> GeneralizedPlantRecord | None:
-    """The shared generalized plant and the spec's weights, as the result file stores them.
+def generalized_plant_record(spec: Spec, gp, design: str | None = None) -> GeneralizedPlantRecord | None:
+    """A generalized plant and its weights, as the result file stores them.
 
     Parameters
     ----------
     spec : Spec
         The validated spec (its ``systems`` are the weights).
     gp : GeneralizedPlant or None
-        The spec's generalized plant (None without an interconnection).
+        The generalized plant (None without an interconnection).
+    design : str, optional
+        A design whose own ``systems`` replace the spec's (its weights are stored); None: the spec's.
 
     Returns
     -------
@@ -200,8 +204,10 @@ def generalized_plant_record(spec: Spec, gp) -> GeneralizedPlantRecord | None:
     """
     if gp is None:
         return None
+    own = spec.designs[design].systems if design is not None else None
+    weights = build_systems(spec, own, f"designs.{design}.systems") if own else build_systems(spec)
     return GeneralizedPlantRecord(gp.system, tuple(gp.input_names), tuple(gp.output_names), gp.n_w, gp.n_u, gp.n_z,
-                                  gp.n_y, gp.structure, tuple(gp.performance_blocks), build_systems(spec))
+                                  gp.n_y, gp.structure, tuple(gp.performance_blocks), weights)
 
 
 class DesignFailed(MaglevError):
