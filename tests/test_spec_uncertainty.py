@@ -273,3 +273,15 @@ def test_named_forms_with_uncertain_parameters_on_amb_axis(kind):
         "inverse_output_multiplicative": G_amb / (1 + W_I * 0.3),
     }[kind]
     np.testing.assert_allclose(H[1, 1], -perturbed, rtol=1e-9)     # e = -(x + w_perf)
+
+
+def test_plant_with_parameters_for_an_lti_plant():
+    """The AMB plant with ks changed (the simulation cases' use): ki / (m s^2 - ks) at the new ks."""
+    from maglev_cli.model.build import plant_with_parameters
+
+    spec = parse_spec(_amb())
+    G1 = plant_with_parameters(spec, {"ks": 3.0e5, "m": 2.5})
+    np.testing.assert_allclose(frequency_response(G1, OMEGA)[0, 0], 50.0 / (2.5 * S**2 - 3.0e5), rtol=1e-9)
+    with pytest.raises(SpecError, match="unknown parameter") as err:
+        plant_with_parameters(spec, {"mass": 1.0}, key="simulation.cases.c.parameters")
+    assert err.value.key_path == "simulation.cases.c.parameters.mass"

@@ -111,6 +111,38 @@ def _uncertain_parameters(p) -> dict[str, UncertainParameter]:
     return out
 
 
+def plant_with_parameters(spec: Spec, changes: Mapping[str, float], key: str = "plant.parameters") -> ct.StateSpace:
+    """The plant ``u -> y`` with some parameters changed (a physical model or an LTI form with parameters).
+
+    Parameters
+    ----------
+    spec : Spec
+        The validated spec.
+    changes : mapping of str to float
+        New values by parameter name (the others keep their nominal values).
+    key : str
+        Key path of ``changes`` in the spec (``simulation.cases.hot.parameters``), for errors.
+
+    Returns
+    -------
+    control.StateSpace
+        The plant at those values (the same realization as the nominal plant's).
+
+    Raises
+    ------
+    SpecError
+        An unknown parameter name (``<key>.<name>``), or values that make no valid plant.
+    """
+    p = spec.plant
+    if p.model is not None:
+        return build_plant_model(p.model, {**p.parameters, **changes}).system
+    unknown = sorted(set(changes) - set(p.parameters))
+    if unknown:
+        known = ", ".join(sorted(p.parameters)) or "none (plant.parameters is empty)"
+        raise SpecError(f"{key}.{unknown[0]}", f"unknown parameter; the plant's parameters: {known}")
+    return lti_system(p, "plant", {**p.nominal_values, **{k: float(v) for k, v in changes.items()}})
+
+
 def build_systems(
     spec: Spec, overrides: Mapping[str, object] | None = None, override_key: str = "systems"
 ) -> dict[str, ct.StateSpace]:
