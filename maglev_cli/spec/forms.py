@@ -43,7 +43,8 @@ def check_value(value: Any) -> float | str:
         A boolean, another type, a non-finite number or an expression that does not parse.
     """
     if isinstance(value, bool):
-        raise ValueError("expected a number or an expression, got a boolean")
+        raise ValueError("expected a number or an expression, got a boolean (YAML reads unquoted yes, no, on, off, "
+                         "true, false as booleans: quote a parameter of that name)")
     if isinstance(value, (int, float)):
         number = float(value)
         if not math.isfinite(number):
