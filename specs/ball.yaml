@@ -51,15 +51,14 @@ designs:
   dk:
     method: dk_iteration
     description: D-K with the real blocks treated as complex in the D fit, mixed mu in the analysis (section 5)
-    max_iterations: 6          # the paper stops after 3 iterations
+    max_iterations: 4          # tries (K steps); the paper stops after 3 iterations
     d_order: auto
-    # Constant scalings of the first K step (mu does not depend on them). The channels mix metres,
-    # volts and amperes: with D = I the first H-infinity problem is dominated by the gain from w_perf (m)
-    # to z_coil (V) and reaches only gamma = 9e4 (mu 1392). These are the published controller's optimal
-    # D at its mu peak (blocks delta_Ki, delta_Kx, delta_M, Delta_i); the first step then has gamma 2.7.
-    # With them and the D data clipped to 3 decades around the peak (synthesis/dk.py), the second
-    # iteration reaches mixed mu 0.80 (complex 0.81), below the published controller's 0.918.
-    initial_d: [2.4e-4, 5.1e-3, 1.1e-2, 4.9e-6]
+    # No hand-tuned initial_d: the channels mix metres, volts and amperes, and with D = I the first
+    # H-infinity problem is dominated by the gain from w_perf (m) to z_coil (V) (gamma 9e4, mu 1392).
+    # initial_d: auto (the default, synthesis/scaling.py) detects it and scales the first K step by the
+    # constant D minimizing its optimal gamma: gamma 1.69, and mixed mu 0.761 at the second iteration
+    # (with the published controller's D at its mu peak, the former hand-tuned [2.4e-4, 5.1e-3, 1.1e-2,
+    # 4.9e-6]: gamma 2.7 and 0.792), below the published controller's 0.918.
     gamma_margin: 0.01
     reduce: {method: hankel_norm, order: 13}   # the paper: 30 -> 13 states by Hankel-norm approximation
     discretize: {dt: 95.0e-6}  # section 6: 95 us
@@ -70,9 +69,9 @@ designs:
       per real block), K step by bisection on the level beta (synthesis/dgk.py); compared with dk
       in the summary and the report
     scalings: dg
-    max_iterations: 6
+    max_iterations: 4          # tries: the mixed mu falls until the fourth (0.539), the fifth is 1.8 % above it
     d_order: auto              # D-G-K: lowest order up to 2 with a small fit error (synthesis/dgk.py)
-    initial_d: [2.4e-4, 5.1e-3, 1.1e-2, 4.9e-6]   # the same first K step as dk
+    # initial_d: auto (the default), the same first K step as dk
     gamma_margin: 0.01
     reduce: {method: hankel_norm, order: 13}
     discretize: {dt: 95.0e-6}

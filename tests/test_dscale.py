@@ -248,9 +248,27 @@ def test_mu_cost_picks_lowest_order_within_one_percent():
     result = fit_dscalings(omega, [second, first, np.ones(omega.size)], "auto", mu_cost=mu_cost)
     assert result.orders[0] == 1
     assert result.orders[1] == 0  # block 1: cost does not depend on it, so the lowest order
-    assert len(calls) == 2 * 5  # every order of every fitted block, once
+    assert len(calls) == 1 + 2 * 5  # the error-based start, then every order of every fitted block, once
     assert all(len(c) == 3 and c[2] == 0 for c in calls)  # the last block is the constant 1
     assert result.mu_costs[(0, 3)] == 1.0
+
+
+def test_mu_cost_restarts_from_constant_when_the_start_has_no_k_step():
+    """An error-based start whose K step fails (cost inf) is replaced by order 0 everywhere before the search."""
+    omega = np.geomspace(1e-2, 1e4, 300)
+    second = magnitude_of(3.0, Z2, P2, omega)
+    first = magnitude_of(1.0, [-2.0], [-20.0], omega)
+    calls = []
+
+    def mu_cost(systems):
+        # no K step whenever block 1 has states (as high orders of one block can sink every order of another)
+        calls.append([s.nstates for s in systems])
+        return np.inf if systems[1].nstates else 1.0 + 0.1 / (1 + systems[0].nstates)
+
+    result = fit_dscalings(omega, [second, first, np.ones(omega.size)], "auto", mu_cost=mu_cost)
+    assert calls[0][1] > 0  # the error-based start fits block 1 dynamically, and fails
+    assert all(c[1] == 0 for c in calls[1:6])  # block 0 then searched with block 1 constant
+    assert result.orders[1] == 0 and np.isfinite(min(result.mu_costs.values()))
 
 
 def test_scaling_systems_block_diagonal_frequency_response():

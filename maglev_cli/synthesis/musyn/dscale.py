@@ -657,9 +657,10 @@ def fit_dscalings(omega, d_scales, orders, *, weight=None, max_order: int = 4,
         With ``"auto"``: ``mu_cost(systems)`` returns the mu peak for the list of
         per-block ``D_j(s)`` (one per block, the last the constant 1; a
         non-finite value counts as infinitely bad).  Block by block (others at their current orders,
-        starting from the error-based choice), the lowest order whose cost is
+        starting from the error-based choice, or from order 0 everywhere when that choice has no finite
+        cost), the lowest order whose cost is
         within 1 % of the best order tried is chosen; at most
-        ``n_blocks * (max_order + 1)`` evaluations.
+        ``n_blocks * (max_order + 1) + 1`` evaluations.
 
     Returns
     -------
@@ -702,6 +703,12 @@ def fit_dscalings(omega, d_scales, orders, *, weight=None, max_order: int = 4,
             value = float(mu_cost(trial + [unit.system]))
             costs[(block, order)] = value if np.isfinite(value) else np.inf
             return costs[(block, order)]
+        # The blocks are chosen one at a time with the others at their current orders: if the error-based
+        # start already gives no K step (high orders of another block can make every order of this one
+        # fail, as on specs/ball.yaml after a poor step), start from constant scalings instead.
+        start = [candidates[i][chosen[i]].system for i in range(n_blocks - 1)]
+        if not np.isfinite(float(mu_cost(start + [unit.system]))):
+            chosen = [0] * (n_blocks - 1)
         for j in range(n_blocks - 1):
             if len(candidates[j]) == 1:  # constant data: nothing to choose
                 continue
