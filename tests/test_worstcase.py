@@ -149,3 +149,42 @@ def test_beam_reference_worst_case_brackets_sampling():
     sampled = float(np.abs(Fu).max())
     assert w.gain_lower <= sampled * (1 + 1e-3) and sampled <= w.gain_upper * (1 + 1e-3)
     assert w.gain_upper <= 1.03 * w.gain_lower
+
+
+def test_mixed_real_and_complex_bounds_bracket_sampling():
+    """x' = -(1 + 0.5 delta_r) x + u (1 + 0.3 delta_c) + d, u = -2 y: real and complex blocks at once.
+
+    At each frequency a constant complex delta_c is reached by an all-pass system, so the worst case is the
+    maximum over omega, delta_r in [-1, 1] and |delta_c| = 1 of |F_u(M(j omega), diag(delta_r, delta_c))|
+    (maximum modulus in delta_c), sampled here on a dense grid of all three.
+    """
+    a0, h, wi, k = 1.0, 0.5, 0.3, 2.0
+    # inputs [w_r, w_c, w_p, u], outputs [z_r, z_c, z_p, y]
+    B = [[-h, 1.0, 1.0, 1.0]]
+    C = [[1.0], [0.0], [1.0], [1.0]]
+    D = np.zeros((4, 4))
+    D[1, 3] = wi
+    P = ct.ss([[-a0]], B, C, D)
+    st = BlockStructure.of([Block("delta_r", "real_scalar"), Block("delta_c", "complex_scalar"),
+                            Block("perf", "complex_scalar")])
+    gp = GeneralizedPlant(P, 3, 1, 3, 1, ("w_r", "w_c", "w_p", "u"), ("z_r", "z_c", "z_p", "y"), st, (2,))
+    K = ct.ss([], [], [], [[-k]])
+    v = verify_controller(gp, K, **GRID)
+    M = closed_loop(gp, K)
+    w = worst_case_analysis(M, st, (2,), v)
+    omega = np.logspace(-3, 3, 600)
+    H = np.moveaxis(frequency_response(M, omega), -1, 0)  # (F, 3, 3)
+    dr = np.linspace(-1, 1, 81)[:, None, None]
+    dc = np.exp(1j * np.linspace(0, 2 * np.pi, 180))[None, :, None]
+    best = 0.0
+    for Hf in H:
+        Muu, Mup, Mpu, Mpp = Hf[:2, :2], Hf[:2, 2], Hf[2, :2], Hf[2, 2]
+        # F_u = Mpp + Mpu D (I - Muu D)^-1 Mup with D = diag(dr, dc), solved in closed form for 2x2
+        a, b, c, d = 1 - Muu[0, 0] * dr, -Muu[0, 1] * dc, -Muu[1, 0] * dr, 1 - Muu[1, 1] * dc
+        det = a * d - b * c
+        x0 = (d * Mup[0] - b * Mup[1]) / det
+        x1 = (a * Mup[1] - c * Mup[0]) / det
+        best = max(best, float(np.abs(Mpp + Mpu[0] * dr * x0 + Mpu[1] * dc * x1).max()))
+    assert w.margin_lower == 1.0 / float(np.max(v.rs_upper))
+    assert best <= w.gain_upper * (1 + 1e-3)
+    assert w.gain_lower <= w.gain_upper and w.gain_lower >= 0.97 * best
