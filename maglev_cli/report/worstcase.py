@@ -8,7 +8,9 @@ from maglev_cli.report.html_render import esc, table
 
 
 def _pct(x: float):
-    return None if x is None or not np.isfinite(x) else 100.0 * float(x)
+    if x is None or x != x:
+        return None
+    return "inf" if np.isinf(x) else 100.0 * float(x)
 
 
 def _num(x: float):

@@ -606,7 +606,8 @@ def summary_line(w: WorstCaseResult) -> str:
         1.37 destabilizes at 310 rad/s); worst-case gain 0.82-0.84 (nominal 0.55)``.
     """
     lo, hi = w.margin_percent
-    text = f"tolerates {lo:.4g} % of the modelled uncertainty"
+    text = (f"tolerates {lo:.4g} % of the modelled uncertainty" if np.isfinite(lo) else
+            "stable for any size of the modelled uncertainty (mu_RS = 0)")
     if np.isfinite(hi):
         text += f" (at most {hi:.4g} %: {_describe(w.destabilizing)} destabilizes at {w.destabilizing_omega:.4g} rad/s)"
     if w.gain_upper == w.gain_upper:
