@@ -409,8 +409,11 @@ class ReferenceResult:
     discrete_verification: VerificationResult | None = None
     controller_input_names: tuple[str, ...] = ()
     controller_output_names: tuple[str, ...] = ()
-    margins: Mapping[str, MarginsResult] = field(default_factory=dict)  # by level (full, discrete)
-    margin_notes: tuple[str, ...] = ()  # why a level has no margins
+    margins: Mapping[str, MarginsResult] = field(default_factory=dict)  # by level (full, reduced, discrete)
+    margin_notes: tuple[str, ...] = ()  # why a level has no margins (and why a reduction gave no controller)
+    reduced: ct.StateSpace | None = None  # with reduce: in the spec
+    reduced_attrs: Mapping[str, object] = field(default_factory=dict)  # method, hsv, order, error bound, ...
+    reduced_verification: VerificationResult | None = None
     worst_case: Mapping[str, WorstCaseResult] = field(default_factory=dict)  # by level (full, discrete)
 
 

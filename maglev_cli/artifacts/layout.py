@@ -75,6 +75,7 @@ VERIFICATION = "verification"
 SIMULATION = "simulation"
 SAMPLED = "sampled"  # simulation/<case>/sampled/{t,y,u}
 REFERENCE_DISCRETE = "discrete"  # references/<r>/discrete/{A,B,C,D}
+REFERENCE_REDUCED = "reduced"  # references/<r>/reduced/{A,B,C,D} (a reference with reduce:), attrs method, hsv, ...
 LEVELS = ("full", "reduced", "discrete")  # controller and verification levels of a design
 STUDY_GROUPS = ("disturbance", "monte_carlo")  # designs/<d>/<study>: arrays as datasets, scalars as attributes
 VERDICT = "verdict"  # designs/<d>/verdict/: dataset entries (one row per requirement check); attrs passed, n_failed

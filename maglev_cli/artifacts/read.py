@@ -368,6 +368,14 @@ def _read_design(group, name, kind) -> DesignData:
             hsv = np.asarray(reduced.attrs["hsv"])
         if hsv is not None:
             hsv = np.asarray(hsv, dtype=float).ravel()
+    reduced_ref = _group(group, L.REFERENCE_REDUCED) if kind == "reference" else None
+    if reduced_ref is not None:  # a reference with reduce: its reduced controller is its "reduced" level
+        try:
+            controllers["reduced"] = _read_state_space(reduced_ref)
+            if "hsv" in reduced_ref.attrs:
+                hsv = np.asarray(reduced_ref.attrs["hsv"], dtype=float).ravel()
+        except ModelError as exc:
+            problems.append(f"{L.REFERENCE_REDUCED}: {exc}")
     reference_discrete = None
     discrete = _group(group, L.REFERENCE_DISCRETE) if kind == "reference" else None
     if discrete is not None:

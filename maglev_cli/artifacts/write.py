@@ -243,6 +243,9 @@ def _write_reference(group: h5py.Group, r: ReferenceResult) -> None:
     names = _signal_names(r)
     write_state_space(group.create_group(L.CONTROLLER), r.controller, {"order": int(r.controller.nstates), **names})
     write_verification(group.create_group(f"{L.VERIFICATION}/full"), r.verification)
+    if r.reduced is not None:
+        write_state_space(group.create_group(L.REFERENCE_REDUCED), r.reduced, {**r.reduced_attrs, **names})
+        write_verification(group.create_group(f"{L.VERIFICATION}/reduced"), r.reduced_verification)
     if r.discrete is not None:
         write_state_space(group.create_group(L.REFERENCE_DISCRETE), r.discrete, {**r.discrete_attrs, **names})
         write_verification(group.create_group(f"{L.VERIFICATION}/discrete"), r.discrete_verification)

@@ -74,6 +74,8 @@ def analyze_source(
     rows = []
     for r in refs:
         rows.append(verification_row(r.name, r.verification))
+        if r.reduced_verification is not None:
+            rows.append(verification_row(f"{r.name} (reduced, {r.reduced.nstates} states)", r.reduced_verification))
         if r.discrete_verification is not None:
             rows.append(verification_row(f"{r.name} (discrete, {r.discrete_attrs['dt'] * 1e6:.4g} us)", r.discrete_verification))
     return rows, path

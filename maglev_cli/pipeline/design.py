@@ -317,13 +317,25 @@ def analyze_reference(spec: Spec, name: str, gp: GeneralizedPlant) -> ReferenceR
     names_in, names_out = controller_signal_names(gp, plant)
     result = ReferenceResult(name, K, ref.description or ref.source, verify_controller(gp, K, "full", **grid),
                              controller_input_names=names_in, controller_output_names=names_out)
+    notes = []
+    if ref.reduce is not None:
+        if getattr(ref.reduce, "part", None) is not None:
+            raise SpecError(f"references.{name}.reduce.part", "is for loop-shaping designs; a reference is reduced whole")
+        red = reduce_stage(gp, plant.system, K, ref.reduce, grid, quiet)
+        notes += list(red.messages)
+        if red.controller is not None:
+            result = replace(result, reduced=red.controller, reduced_attrs=dict(red.attrs),
+                             reduced_verification=red.verification)
     if ref.discretize is not None:
-        disc = discretize_stage(gp, plant.system, K, ref.discretize, grid, quiet)
-        result = replace(result, discrete=disc.controller, discrete_attrs=disc.attrs,
+        source = result.reduced if result.reduced is not None and ref.discretize.controller == "reduced" else K
+        disc = discretize_stage(gp, plant.system, source, ref.discretize, grid, quiet)
+        result = replace(result, discrete=disc.controller,
+                         discrete_attrs={**disc.attrs, "source": "reduced" if source is not K else "full"},
                          discrete_verification=disc.verification)
-    margins, notes = design_margins(plant.system, {"full": K, "discrete": result.discrete}, False,
-                                    plant.input_names, plant.output_names)
-    result = replace(result, margins=margins, margin_notes=tuple(notes))
+    margins, margin_notes = design_margins(plant.system, {"full": K, "reduced": result.reduced,
+                                                          "discrete": result.discrete}, False,
+                                           plant.input_names, plant.output_names)
+    result = replace(result, margins=margins, margin_notes=tuple(notes + margin_notes))
     if gp.structure is not None:
         worst, wnotes = _worst_cases(gp, {"full": (K, result.verification),
                                           "discrete": (result.discrete, result.discrete_verification)},

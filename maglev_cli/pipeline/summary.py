@@ -48,8 +48,12 @@ def run_summary_rows(run: RunResult) -> list[dict]:
         rows.append({"name": name, "method": "FAILED", "verdict": "FAILED"})
     for r in run.references:
         row = verification_row(r.name, r.verification)
-        row.update(method="reference", orders=f"{r.controller.nstates}/-/{r.discrete.nstates if r.discrete is not None else '-'}")
+        red = getattr(r, "reduced", None)
+        row.update(method="reference", orders=f"{r.controller.nstates}/{red.nstates if red is not None else '-'}/"
+                                              f"{r.discrete.nstates if r.discrete is not None else '-'}")
         rows.append(row)
+        if getattr(r, "reduced_verification", None) is not None:
+            rows.append(verification_row(f"  {r.name} (reduced)", r.reduced_verification))
         if r.discrete_verification is not None:
             rows.append(verification_row(f"  {r.name} (discrete)", r.discrete_verification))
     for study in STUDIES:  # e.g. D-K against D-G-K, when the spec has both

@@ -16,7 +16,7 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from maglev_cli.spec.base import StrictModel
-from maglev_cli.spec.designs import DiscretizeSpec
+from maglev_cli.spec.designs import DiscretizeSpec, ReduceSpec
 from maglev_cli.spec.forms import LTISpec
 from maglev_cli.spec.limits import (MAX_GRID_POINTS, MAX_SIMULATION_SAMPLES, MAX_SWEEP_RUNS, OMEGA_MAX_CEILING,
                                     OMEGA_MIN_FLOOR)
@@ -24,9 +24,13 @@ from maglev_cli.spec.names import Name
 
 
 class ReferenceSpec(LTISpec):
-    """A published controller, analysed like a design (u = K e, e = r - y); optionally also discretized."""
+    """A published controller, analysed like a design (u = K e, e = r - y); optionally reduced and discretized.
+
+    ``discretize`` takes the reduced controller when there is one (``discretize.controller``, default reduced).
+    """
 
     description: str = ""
+    reduce: ReduceSpec | None = None
     discretize: DiscretizeSpec | None = None
 
 
