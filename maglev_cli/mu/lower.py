@@ -22,6 +22,7 @@ from maglev_cli.mu.common import blk_norm, many_blocks, matvec, normalize, struc
 from maglev_cli.mu.real import _inverse_iteration, certify_real
 
 _N_RANDOM_STARTS = 3
+_N_RANDOM_STARTS_MANY = 1
 _N_REAL_STARTS = 6
 _SEED = 20240601
 # grid continuation of the real-block lower bound: rounds, and the relative gain that
@@ -247,7 +248,8 @@ def refine_lower(M, lay, upper, lo, wo, vecs, tol, max_iter):
     blocks, grid continuation (:func:`_continue_along_grid`) runs before and after
     the restarts, and the restarts are spent only where they can raise the peak
     (frequencies whose upper bound is above the largest certified lower bound) or
-    where the grid is too coarse for continuation.  Returns the best certified bound and
+    where the grid is too coarse for continuation; with many blocks (``common.many_blocks``)
+    one random start instead of three.  Returns the best certified bound and
     perturbation per frequency (never worse than lo, wo).
 
     Parameters
@@ -301,7 +303,12 @@ def refine_lower(M, lay, upper, lo, wo, vecs, tol, max_iter):
         return lo, wo
     rng = np.random.default_rng(_SEED)
     n = need.size
-    rows = [need] * _N_RANDOM_STARTS
+    # Many blocks: one random start (with the two neighbours' vectors).  Most of the gap
+    # left there is that of the D-scaled bound itself (bench/mu_blocks.py, 64 blocks: 400
+    # random starts at the five widest-gap frequencies find nothing above the first power
+    # iteration, and a 3000-step descent confirms the upper bound); three starts were
+    # 4 s of 12.
+    rows = [need] * (_N_RANDOM_STARTS_MANY if many_blocks(lay) else _N_RANDOM_STARTS)
     bs = [rng.standard_normal((n, lay.nw)) + 1j * rng.standard_normal((n, lay.nw)) for _ in rows]
     ws = [rng.standard_normal((n, lay.nw)) + 1j * rng.standard_normal((n, lay.nw)) for _ in rows]
     if F > 1:  # the best vectors of the neighbours on the grid
