@@ -19,6 +19,7 @@ from maglev_cli import artifacts
 from maglev_cli.errors import AnalysisError
 from maglev_cli.model.build import build_generalized_plant, build_plant, build_systems
 from maglev_cli.pipeline.design import run_design
+from maglev_cli.report.worstcase import worst_case_html
 from maglev_cli.results import RunResult
 from maglev_cli.spec import parse_spec
 from maglev_cli.systems import frequency_response
@@ -144,6 +145,8 @@ def test_worst_case_stored_and_read_back(tmp_path: Path):
         assert b.margin_lower == w.margin_lower and b.gain_upper == w.gain_upper
         assert [e.text for e in b.destabilizing] == [e.text for e in w.destabilizing]
         assert [e.gain for e in b.worst] == [e.gain for e in w.worst]
+    html = worst_case_html(back)  # the report's table, from the file alone
+    assert "Worst case" in html and back.worst_case["full"].destabilizing[0].text in html
 
 
 @pytest.mark.slow
