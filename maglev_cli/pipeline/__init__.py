@@ -7,6 +7,7 @@
 - :mod:`~maglev_cli.pipeline.run`: :func:`run_spec` (no I/O) and :func:`run_design_file` (writes the files);
 - :mod:`~maglev_cli.pipeline.report`: the report with every study's section;
 - :mod:`~maglev_cli.pipeline.analyze`: ``maglev analyze`` on a spec or a result file;
+- :mod:`~maglev_cli.pipeline.tools`: ``maglev mu`` (mu of a constant matrix) and ``maglev reduce`` (a given system);
 - :mod:`~maglev_cli.pipeline.summary`: rows of the terminal tables;
 - :mod:`~maglev_cli.pipeline.export`: ``maglev export`` (realization screen, word-length check, C / MAT / JSON).
 """

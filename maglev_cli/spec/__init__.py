@@ -12,7 +12,8 @@ the method registry :data:`DESIGN_SETTINGS`, reduce and discretize),
 sweeps), :mod:`~maglev_cli.spec.root` (:class:`Spec` and its cross-section
 checks) and :mod:`~maglev_cli.spec.load` (:func:`parse_spec`, :func:`load_spec`,
 :func:`spec_sha256`, the key paths of errors). Turning forms into systems and
-checks that need a built model live in :mod:`maglev_cli.model`.
+checks that need a built model live in :mod:`maglev_cli.model`. The small specs of
+``maglev mu`` and ``maglev reduce`` are in :mod:`~maglev_cli.spec.analysis`.
 """
 
 import importlib
