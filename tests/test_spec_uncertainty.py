@@ -285,3 +285,13 @@ def test_plant_with_parameters_for_an_lti_plant():
     with pytest.raises(SpecError, match="unknown parameter") as err:
         plant_with_parameters(spec, {"mass": 1.0}, key="simulation.cases.c.parameters")
     assert err.value.key_path == "simulation.cases.c.parameters.mass"
+
+
+def test_two_named_forms_on_one_input_compose_in_list_order():
+    """Input-multiplicative D1 then D2 at u: G (1 + W d2)(1 + W d1), checked at (d1, d2) = (0.6, -0.3)."""
+    text = _spec("input_multiplicative", ", at: u").replace(
+        "  - {name: P,", "  - {name: D2, kind: input_multiplicative, weight: W, at: u}\n  - {name: P,")
+    P = _generalized(text)
+    assert P.input_names == ("w_D", "w_D2", "r", "u")
+    closed = frequency_response(upper_lft(P.system, np.diag([0.6, -0.3])), OMEGA)   # [r, u] -> [y, e]
+    np.testing.assert_allclose(closed[0, 1], G * (1 + W * 0.6) * (1 - W * 0.3), rtol=1e-10)

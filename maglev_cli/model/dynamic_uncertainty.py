@@ -18,7 +18,8 @@ kind                            perturbed system                        wiring
 ==============================  =====================================  ========================
 
 ``u`` is the block's perturbed input (``at``, or its only input), ``y`` its
-output. The weight acts on the w side (``d = W w``), so the channel sizes
+output. Several forms on one block apply in list order, the later one
+nearest to the block (two input forms at ``u``: ``G (I + W2 D2)(I + W1 D1)``). The weight acts on the w side (``d = W w``), so the channel sizes
 follow from W alone and W may be MIMO; ``|W(j omega)|`` is the relative (or,
 for ``additive``, absolute) size of the modelled error at each frequency.
 
@@ -128,6 +129,9 @@ def _wire_one(ic: InterconnectionSpec, b: UncertaintyBlockSpec, i: int, systems)
             k = 0
         elif b.at in entries:
             k = entries.index(b.at)
+        elif sum(e.startswith(f"{b.at}__") for e in entries) == 1:
+            # an earlier named form at the same input replaced it by "<at>__<name>": perturb that one
+            k = next(i for i, e in enumerate(entries) if e.startswith(f"{b.at}__"))
         else:
             raise SpecError(f"{key}.at", f"{b.at!r} is not an input of the {target!r} block (its inputs: {entries})")
         u_ref = entries[k]
