@@ -13,7 +13,8 @@ the log-log slope of time against the number of blocks (the last step and the
 fit through all sizes).  ``--dkpy N`` also runs dkpy's ``SsvLmiBisection`` (one
 cvxpy LMI per frequency, upper bound only) on N frequencies of each size and
 prints its time per frequency and its largest relative difference to maglev's
-upper bound (dkpy is installed by ``make bench``; skipped when it is missing).
+upper bound, up to 16 blocks (dkpy is installed by ``make bench``; an error line when
+it is missing).
 python-control has no mu routine.
 
 Timings on this shared 2-core machine vary with the load of other processes:
@@ -82,8 +83,14 @@ def dkpy_compare(M, res, n: int, timeout_s: float):
     return r["time_s"] / sub.size, float(np.nanmax(rel)), float(np.nanmin((r["mu"] - res.upper[sub]) / res.upper[sub]))
 
 
-def run(blocks=(4, 16, 64), n_freq: int = 300, repeats: int = 1, dkpy: int = 0, timeout_s: float = 240.0) -> dict:
-    """Measure every size; print one line each and the slopes; return the numbers."""
+def run(blocks=(4, 16, 64), n_freq: int = 300, repeats: int = 1, dkpy: int = 0, timeout_s: float = 240.0,
+        dkpy_max_blocks: int = 16) -> dict:
+    """Measure every size; print one line each and the slopes; return the numbers.
+
+    dkpy runs only up to ``dkpy_max_blocks`` blocks: one cvxpy LMI bisection of a 64x64
+    problem takes minutes on this machine (maglev's own LMI bound, mu/lmi_bound.py, did
+    not finish two frequencies in 10 minutes).
+    """
     print(f"  {'blocks':>6s} {'wall [s]':>9s} {'cpu [s]':>8s} {'peak upper':>11s} {'peak lower':>11s} "
           f"{'peak gap':>9s} {'max gap':>8s}", flush=True)
     out = {"n_freq": n_freq, "sizes": []}
@@ -94,7 +101,7 @@ def run(blocks=(4, 16, 64), n_freq: int = 300, repeats: int = 1, dkpy: int = 0, 
                "peak_gap": res.peak_gap, "max_gap": float(res.gap.max())}
         print(f"  {n:6d} {wall:9.3f} {cpu:8.3f} {res.peak_upper:11.5f} {res.peak_lower:11.5f} "
               f"{100 * res.peak_gap:8.2f}% {100 * res.gap.max():7.2f}%", flush=True)
-        if dkpy:
+        if dkpy and n <= dkpy_max_blocks:
             r = dkpy_compare(M, res, dkpy, timeout_s)
             if isinstance(r, str):
                 print(f"         dkpy SsvLmiBisection: {r}")

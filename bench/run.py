@@ -11,7 +11,9 @@ run it measures
 4. both final controllers (and the paper's K2) re-checked on one dense common
    grid with the same mu routine (:mod:`common_grid`);
 5. mu bounds alone: maglev's ``mu_bounds`` against dkpy's ``SsvLmiBisection``
-   on the same 1000 closed-loop matrices.
+   on the same 1000 closed-loop matrices;
+6. mixed mu on the levitated-ball loop;
+7. complex mu bounds for 4, 16 and 64 scalar blocks on 300 frequencies (:mod:`mu_blocks`).
 
 Every stage is independent: one that fails prints its error and the others
 still run; the final table says FAILED where a number is missing. What the
@@ -481,6 +483,14 @@ def main(argv=None) -> int:
         stage_ball_mu(results, 1000, 100, args.dkpy_jobs, args.mu_timeout)
     except Exception as exc:  # noqa: BLE001
         report_failure(results, "ball_mu", exc)
+
+    header("7. complex mu bounds vs number of scalar blocks (bench/mu_blocks.py)")
+    try:
+        from mu_blocks import run as run_mu_blocks
+
+        results["mu_blocks"] = run_mu_blocks(dkpy=5, timeout_s=args.mu_timeout)
+    except Exception as exc:  # noqa: BLE001
+        report_failure(results, "mu_blocks", exc)
 
     summary(results)
     total = time.perf_counter() - t_start
