@@ -87,7 +87,7 @@ def test_stage_exports_in_float32(stage_run, tmp_path, design):
     """Issue 13's stage gap: the discrete 10-state implemented controllers (100 us) pass the float32 word-length
     check. The full controller's W1 state on the twist direction (closed-loop pole 1 - 1e-8, unseen by the plant)
     is gone; the five near-integrators the plant does see round to pure accumulators (|z| = 1 in float32), which
-    the check reports and the loop stabilizes (measured max |z| 0.9901 and 0.9881)."""
+    the check reports and the loop stabilizes (measured max |z| 0.9901 and 0.9864)."""
     import shutil
     import subprocess
 
