@@ -149,7 +149,7 @@ def test_discrete_controller_margins_match_python_control_on_the_zoh_loop():
     out = [lm for lm in m.loops if lm.point == "output"][0]
     assert out.gain_margin == pytest.approx(gm, rel=1e-5) and out.phase_crossover == pytest.approx(wpc, rel=1e-5)
     assert out.phase_margin == pytest.approx(pm, rel=1e-5) and out.gain_crossover == pytest.approx(wgc, rel=1e-5)
-    w = np.linspace(1e-4, np.pi / dt * (1 - 1e-9), 200001)
+    w = np.logspace(-4, np.log10(np.pi / dt * (1 - 1e-9)), 20001)
     S = 1.0 / (1.0 + np.squeeze(Ld(np.exp(1j * w * dt))))
     assert out.disk_alpha == pytest.approx(1.0 / np.max(np.abs(S - 0.5)), rel=1e-5)
     assert out.disk_omega < np.pi / dt
