@@ -262,9 +262,7 @@ def mu_command(spec: Path | None, matrix: Path | None, blocks: str | None) -> Ma
     name = "matrix"
     M = items = None
     if spec is not None:
-        if not Path(spec).is_file():
-            raise SpecError("", f"spec file {spec} does not exist")
-        s = parse_analysis_spec(Path(spec).read_text(encoding="utf-8"), MatrixMuSpec, str(spec))
+        s = parse_analysis_spec(_read_text(spec), MatrixMuSpec, str(spec))
         name, M, items = s.name, np.array(s.matrix, dtype=complex), s.structure()
     if matrix is not None:
         M, name = load_matrix(matrix), (name if spec is not None else Path(matrix).stem)
@@ -349,6 +347,17 @@ class ReduceGivenResult:
     stable_reduced: bool | None = None
 
 
+def _read_text(path: Path) -> str:
+    """A spec file's text, or a SpecError (exit 2) saying why it cannot be read."""
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError("", f"spec file {path} does not exist")
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError("", f"cannot read {path}: {exc}") from None
+
+
 def _method(method: str | None, default: str) -> str:
     m = default if method is None else method
     if m not in REDUCTION_ALIASES:
@@ -387,9 +396,7 @@ def reduce_command(source: Path, order: int | None, method: str | None, referenc
         If the reduction fails its checks.
     """
     source = Path(source)
-    if not source.is_file():
-        raise SpecError("", f"spec file {source} does not exist")
-    text = source.read_text(encoding="utf-8")
+    text = _read_text(source)
     data = load_yaml(text, str(source))
     if isinstance(data, dict) and "plant" in data:
         return _reduce_reference(parse_spec(text, str(source)), order, method, reference, progress)
