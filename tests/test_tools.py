@@ -163,6 +163,19 @@ def test_reduce_system_spec_hsv_and_error_bounds(tmp_path):
     assert abs(rs.system.dcgain() - sys.dcgain()) < 1e-9 * abs(sys.dcgain())  # residualization keeps the DC gain
 
 
+def test_reduce_keeps_an_unstable_pole_whole(tmp_path):
+    # an unstable pole at +0.5 is kept whole (hsv inf) and counts in the order; the stable part is reduced
+    path = tmp_path / "u.yaml"
+    path.write_text("name: unstable\nzpk: {gain: 10.0, zeros: [-4.0], poles: [0.5, -1.0, -3.0, -20.0]}\n")
+    r = reduce_command(path, 2, "balanced", None)
+    assert np.isinf(r.hsv[0]) and np.all(np.isfinite(r.hsv[1:]))
+    red = r.reduction
+    assert red.order == 2 and red.n_unstable == 1
+    poles = np.linalg.eigvals(np.asarray(red.system.A))
+    assert np.min(np.abs(poles - 0.5)) < 1e-9 and np.sum(poles.real > 0) == 1
+    assert red.error_bound == pytest.approx(2 * np.sum(r.hsv[2:]), rel=1e-9)  # the two discarded stable values
+
+
 def test_reduce_reference_of_a_design_spec_cli(tmp_path):
     out = tmp_path / "k1r.yaml"
     res = runner.invoke(app, ["reduce", str(BEAM_SPEC), "--reference", "K1", "--order", "7", "--out", str(out)])

@@ -310,6 +310,9 @@ def format_mu(r: MatrixMuResult) -> list[str]:
         else:
             dtext = "[" + "; ".join(" ".join(c(complex(v)) for v in row) for row in dl) + f"]  (norm {np.linalg.norm(dl, 2):.4g})"
         lines.append(f"  {b.name:<8} {kinds[b.kind]:<15} {size:<6} {d:<12.6g} {g:<12.6g} {dtext}")
+    if any(b.is_scalar and b.n_w > 1 for b in r.structure.blocks):
+        lines.append("  (repeated scalar blocks: the bound used a full D (and G) block; d and g shown are summaries: "
+                     "d the geometric mean of its scaling, g its mean eigenvalue)")
     if r.lower > 0:
         lines.append(f"  check: sigma_min(I - M Delta) / (1 + |M Delta|) = {r.singularity:.2e}")
     lines += [f"  note: {n}" for n in r.notes]
