@@ -5,9 +5,10 @@
 name: amb_axis
 description: >
   One-axis AMB, m = 2 kg, ks = 4e5 N/m (+-10 %), ki = 50 N/A (+-10 %) as real scalar blocks;
-  amplifier and eddy-current dynamics as input-multiplicative uncertainty (weight W_I: 10 % at low
-  frequency, 100 % near 30000 rad/s, 200 % above); output sensitivity performance on the position
-  error (W_perf: 1 / S above 100 below 2 rad/s, bandwidth about 200 rad/s, peak |S| below 2).
+  amplifier, eddy-current and sampling dynamics as input-multiplicative uncertainty (weight W_I: 10 %
+  at low frequency, 100 % near 11500 rad/s, 200 % above; the controller runs at 100 us, Nyquist 31400
+  rad/s, so the model is not trusted near it); output sensitivity performance on the position error
+  (W_perf: 1 / |S| above 100 below 1 rad/s, bandwidth about 100 rad/s, peak |S| below 2).
 
 plant:
   tf: {num: ["ki"], den: ["m", 0, "-ks"]}      # m x'' = ks x + ki i
@@ -20,11 +21,11 @@ plant:
 
 systems:
   W_I:                          # input-multiplicative weight (relative error of the applied current)
-    corners: {gain: 0.1, zeros: [2000.0], poles: [40000.0]}
-  W_perf:                       # on S: 100 at DC, crossing 1 near 200 rad/s, 0.5 at high frequency
-    corners: {gain: 100.0, zeros: [400.0], poles: [2.0]}
+    corners: {gain: 0.1, zeros: [1000.0], poles: [20000.0]}
+  W_perf:                       # on S: 100 at DC, crossing 1 near 100 rad/s, 0.5 at high frequency
+    corners: {gain: 100.0, zeros: [200.0], poles: [1.0]}
   W_ls:                         # loop-shaping pre-compensator (design loopshape)
-    zpk: {gain: 1.2e+5, zeros: [-120.0], poles: [-1.0]}
+    zpk: {gain: 6.0e+4, zeros: [-100.0], poles: [-1.0]}
 
 interconnection:
   exogenous: [w_perf]
@@ -73,10 +74,10 @@ designs:
   loopshape:
     method: loop_shaping
     description: >
-      McFarlane-Glover 1-DOF loop shaping; W1 = 1.2e5 (s + 120) / (s + 1): |G W1| crosses 1 near
-      1600 rad/s (above twice the unstable pole), integral-like action below 1 rad/s. Not designed
+      McFarlane-Glover 1-DOF loop shaping; W1 = 6e4 (s + 100) / (s + 1): |G W1| crosses 1 near
+      1300 rad/s (above twice the unstable pole), integral-like action below 1 rad/s. Not designed
       for the uncertainty model: mu verification shows how far it is from the RP spec (of the W1 tried,
-      5e4 (s + 200), 8e4 (s + 150), 3e4 (s + 300) and this one, this had the lowest mu, 1.06)
+      5e4 (s + 200), 8e4 (s + 150), 1.2e5 (s + 120) and this one, this had the lowest mu, 1.13)
     W1: W_ls
     reduce: {method: balanced_truncation, order: 2}   # the shaped-plant part (3 states); W1 re-attached
     discretize: {dt: 100.0e-6}

@@ -264,7 +264,8 @@ def test_named_forms_with_uncertain_parameters_on_amb_axis(kind):
     H = frequency_response(upper_lft(P.system, np.diag([0.5, -1.0, 0.3])), OMEGA)   # [w_perf, u] -> [z_perf, e]
     ks, ki = 4.0e5 * (1 + 0.1 * 0.5), 50.0 * (1 - 0.1)
     G_amb = ki / (2.0 * S**2 - ks)
-    W_I = 0.1 * (1 + S / 2000.0) / (1 + S / 40000.0)
+    c = spec.systems["W_I"].corners                      # W_I written out from the spec's corner form
+    W_I = c.gain * np.prod([1 + S / z for z in c.zeros], axis=0) / np.prod([1 + S / p for p in c.poles], axis=0)
     perturbed = {
         "input_multiplicative": G_amb * (1 + W_I * 0.3),
         "output_multiplicative": (1 + W_I * 0.3) * G_amb,
