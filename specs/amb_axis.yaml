@@ -18,6 +18,7 @@ plant:
     ki: {nominal: 50.0, percent: 10}            # N/A, current gain
   inputs: [i]
   outputs: [x]
+  units: {inputs: A, outputs: m}
 
 systems:
   W_I:                          # input-multiplicative weight (relative error of the applied current)
