@@ -282,12 +282,20 @@ def _hsv_html(design, dpi) -> str:
         return ""
     reduced = design.controllers.get("reduced")
     order = reduced.attrs.get("order", reduced.n_states) if reduced is not None else None
+    # loop-shaping reductions (post/loopshape_reduction.py): the shaped-plant part's values against its own
+    # order, or the implemented controller's closed-loop weighted values
+    part = reduced.attrs.get("part") if reduced is not None else None
+    if part == "shaped":
+        order = reduced.attrs.get("core_order", order)
+    what = ("closed-loop weighted Hankel singular values of the implemented controller" if part == "implemented"
+            else "Hankel singular values of the shaped-plant controller (weights outside)" if part == "shaped"
+            else "Hankel singular values of the full-order controller")
     png = fig.hsv_figure(design.hsv, order, f"{design.name}: Hankel singular values", dpi)
     if not png:
         return note(f"{design.name}: the stored Hankel singular values are not positive and finite.")
     method = reduced.attrs.get("method", "unknown") if reduced is not None else "unknown"
     return ("<h3>Model reduction</h3>" +
-            figure(png, f"{design.name}: Hankel singular values of the full-order controller "
+            figure(png, f"{design.name}: {what} "
                    f"(log scale); reduction method {method}, kept order {fmt(order)} (dashed line).",
                    f"Hankel singular values of {design.name}"))
 
