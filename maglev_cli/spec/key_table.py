@@ -6,7 +6,7 @@ Read by :mod:`maglev_cli.spec.keys` to refuse unknown keys before pydantic is im
 # fmt: off
 ROOT = 'Spec'
 
-SOURCES_SHA256 = '078ce6796c901d9deb7a636455bc6e52b68ec274adca65d59f46143d665190c4'
+SOURCES_SHA256 = '9018c68c54aff07df34159ec20bd16ffb60f364e38203af2295650c33cc1dace'
 
 TABLE = {'AnalysisSpec': {'omega_min': None, 'omega_max': None, 'points_per_decade': None},
  'BlockConnection': {'system': None, 'input': None, 'output': None},
@@ -144,6 +144,7 @@ TABLE = {'AnalysisSpec': {'omega_min': None, 'omega_max': None, 'points_per_deca
                    'factor': None,
                    'source': None,
                    'description': None,
+                   'reduce': ('model', 'ReduceSpec'),
                    'discretize': ('model', 'DiscretizeSpec')},
  'RequirementsSpec': {'robust_performance': None,
                       'robust_stability': None,
