@@ -359,7 +359,7 @@ _DENSE_MAX_ORDER = 48
 _DENSE_MAX_POINTS = 64
 # Diagonal blocks of the blocked back substitution; work per point ~ n b^2 / 3 for the blocks against
 # n^2 m / 2 for the (shared, BLAS-3) off-diagonal updates.
-_SCHUR_BLOCK = 32
+_SCHUR_BLOCK = 8
 # Complex entries of the (n, points, m) work array per chunk of points (16 bytes each: 32 MiB).
 _CHUNK_ENTRIES = 2_000_000
 

@@ -230,6 +230,7 @@ class _Feasibility:
     ok: bool
     ratio: float | None  # rho(X Y) / gamma^2 when X and Y exist and are positive semidefinite
     why: str = ""
+    axis: float = 0.0  # smaller of the two Hamiltonians' min |Re eig| / max |Re eig| (0 when one fails)
 
 
 def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
@@ -247,9 +248,9 @@ def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
     try:
         F = np.linalg.solve(R, np.hstack([D1.T @ C1, Bb.T]))
     except np.linalg.LinAlgError:
-        return None, "R singular"
+        return None, "R singular", 0.0
     if not np.all(np.isfinite(F)):
-        return None, "R singular"
+        return None, "R singular", 0.0
     Ah = A - Bb @ F[:, :n]
     G = Bb @ F[:, n:]
     Q = C1.T @ C1 - (C1.T @ D1) @ F[:, :n]
@@ -262,17 +263,18 @@ def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
     # scipy's wrappers cost more than the O(n^3) work itself at tens of states.
     _, sdim, wr, _, U, _, info = _lapack.dgees(_open_left_half, H, compute_v=1, sort_t=1, lwork=max(1, 8 * n),
                                                overwrite_a=1)
+    axis = float(np.min(np.abs(wr)) / max(1e-300, float(np.abs(wr).max())))
     if info != 0 or sdim != n or np.min(np.abs(wr)) <= 1e-10 * max(1.0, float(np.abs(wr).max())):
-        return None, "Hamiltonian has eigenvalues on the imaginary axis"
+        return None, "Hamiltonian has eigenvalues on the imaginary axis", 0.0
     U1t = np.asfortranarray(U[:n, :n].T)
     lu, piv, info = _lapack.dgetrf(U1t)
     if info != 0:
-        return None, "stable subspace not a graph (X unbounded)"
+        return None, "stable subspace not a graph (X unbounded)", axis
     rcond, _ = _lapack.dgecon(lu, float(np.abs(U1t).sum(axis=0).max()), norm="1")
     if rcond < 1e-12:
-        return None, "stable subspace not a graph (X unbounded)"
+        return None, "stable subspace not a graph (X unbounded)", axis
     Xt, _ = _lapack.dgetrs(lu, piv, U[n:, :n].T)  # X U1 = U2  <=>  U1' X' = U2'
-    return 0.5 * (Xt + Xt.T), ""
+    return 0.5 * (Xt + Xt.T), "", axis
 
 
 def _open_left_half(re: float, im: float) -> bool:
@@ -294,10 +296,10 @@ def _riccati_conditions(P: ct.StateSpace, n_y: int, n_u: int, gamma: float, lowe
     A, B, C, D = abcd(P)
     n_w = P.ninputs - n_u
     n_z = P.noutputs - n_y
-    X, why = _stabilizing_solution(A, B, C[:n_z], D[:n_z], n_w, gamma)
+    X, why, axis_x = _stabilizing_solution(A, B, C[:n_z], D[:n_z], n_w, gamma)
     if X is None:
         return _Feasibility(False, None, f"X Riccati: {why}")
-    Y, why = _stabilizing_solution(A.T, C.T, B[:, :n_w].T, D[:, :n_w].T, n_z, gamma)
+    Y, why, axis_y = _stabilizing_solution(A.T, C.T, B[:, :n_w].T, D[:, :n_w].T, n_z, gamma)
     if Y is None:
         return _Feasibility(False, None, f"Y Riccati: {why}")
     # X(gamma) grows (in the semidefinite order) as gamma falls, so a real loss of definiteness is an
@@ -305,7 +307,8 @@ def _riccati_conditions(P: ct.StateSpace, n_y: int, n_u: int, gamma: float, lowe
     # the largest is rounding (the beam's Y has -2e-12 against 6e-6 at every gamma).
     for name, M in (("X", X), ("Y", Y)):
         ev = np.linalg.eigvalsh(M)
-        if ev.size and ev[0] < -1e-5 * max(abs(ev[-1]), abs(ev[0]), 1e-300):
+        # (plus an absolute 1e-10 on the balanced plant, for a solution that is zero, as Y of the NCF problem)
+        if ev.size and ev[0] < -1e-5 * max(abs(ev[-1]), abs(ev[0])) - 1e-10:
             return _Feasibility(False, None, f"{name} not positive semidefinite (eigenvalue {ev[0]:.3g})")
     rho = float(np.max(np.abs(np.linalg.eigvals(X @ Y)))) if X.size else 0.0
     ratio = rho / gamma**2
@@ -313,7 +316,7 @@ def _riccati_conditions(P: ct.StateSpace, n_y: int, n_u: int, gamma: float, lowe
         return _Feasibility(False, None, "rho(X Y) not finite")
     if ratio >= 1.0:
         return _Feasibility(False, ratio, f"rho(X Y) = {ratio:.6g} gamma^2 >= gamma^2")
-    return _Feasibility(True, ratio)
+    return _Feasibility(True, ratio, axis=min(axis_x, axis_y))
 
 
 def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
@@ -323,7 +326,9 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
     X(gamma) and Y(gamma) do not increase with gamma, so a feasible gamma with rho(X Y) = r proves
     gamma_opt >= sqrt(r) (a lower end for free); and gamma^2 / rho(X Y) is smooth and nearly linear
     in gamma where X and Y exist, so a secant on it (the last infeasible and feasible points, or an
-    extrapolation from the two last feasible ones) replaces most bisection steps.
+    extrapolation from the two last feasible ones) replaces most bisection steps; where the optimum is
+    where X or Y ceases to exist, the same on the squared distance of the Hamiltonian's eigenvalues
+    from the axis.
     Candidates stay inside the bracket and at least a third of the tolerance from its ends; after two
     steps that did not halve the bracket the next one bisects.
     """
@@ -337,18 +342,28 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
     inf_pt: tuple[float, float] | None = None
     feas_pt: tuple[float, float] | None = None
     feas_prev: tuple[float, float] | None = None
+    # (gamma, axis^2) of the two last feasible points: the Hamiltonian eigenvalue nearest the axis reaches it
+    # like sqrt(gamma - gamma_X), so axis^2 is nearly linear in gamma where existence limits the optimum.
+    axis_pts: list[tuple[float, float]] = []
+    # What the lower end is: "ratio" (X, Y exist, rho(X Y) too large), "exist" (X or Y does not exist or is
+    # indefinite: no smooth model across it) or "bound" (sqrt(rho) of a feasible point, the D11 bound).
+    lo_kind = "bound"
 
     def evaluate(g: float) -> bool:
-        nonlocal lo, hi, inf_pt, feas_pt, feas_prev, last_why
+        nonlocal lo, hi, inf_pt, feas_pt, feas_prev, last_why, lo_kind
         r = _riccati_conditions(P, n_y, n_u, g, lower)
         if r.ok:
             hi = g
+            axis_pts[:] = axis_pts[-1:] + [(g, r.axis**2)]
             if r.ratio > 0:
                 feas_prev, feas_pt = feas_pt, (g, 1.0 / r.ratio - 1.0)
-                lo = max(lo, math.sqrt(r.ratio) * g * (1.0 - 1e-9))
+                bound = math.sqrt(r.ratio) * g * (1.0 - 1e-9)
+                if bound > lo:
+                    lo, lo_kind = bound, "bound"
         else:
             last_why = r.why
-            lo = max(lo, g)
+            if g > lo:
+                lo, lo_kind = g, ("ratio" if r.ratio else "exist")
             if r.ratio:
                 inf_pt = (g, 1.0 / r.ratio - 1.0)
         return r.ok
@@ -374,8 +389,15 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
         t = 0.5 * (t_lo + t_hi)
         # Secant on psi(gamma) = gamma^2 / rho(X Y) - 1 (zero at the optimum when rho(X Y) limits it): psi is
         # nearly linear in gamma also where X or Y blows up at the optimum (rho ~ 1 / (gamma - gamma_Y)).
-        # Across the root when both sides are known, else extrapolated from the two last feasible points.
-        pair = (inf_pt, feas_pt) if inf_pt is not None and feas_pt is not None else (feas_prev, feas_pt)
+        # Across the root when an infeasible point has a ratio, else extrapolated from the two last feasible
+        # points; when the lower end is an existence failure (a Hamiltonian reaching the axis, about which psi
+        # says nothing), a secant on axis^2 of the two last feasible points instead.
+        if lo_kind == "exist":
+            pair = tuple(axis_pts) if len(axis_pts) == 2 else (None, None)
+        elif inf_pt is not None and inf_pt[0] < hi:
+            pair = (inf_pt, feas_pt)
+        else:
+            pair = (feas_prev, feas_pt)
         if pair[0] is not None and pair[1] is not None and stalls < 2:
             (ga, fa), (gb, fb) = pair
             if fa != fb and ga != gb:

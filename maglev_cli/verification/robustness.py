@@ -163,11 +163,20 @@ def verify_controller(
     if dt is not None:
         grid = grid[grid < np.pi / dt]
 
+    # Each frequency's response is computed once: the grid, the refinement's points and the final set share it.
+    computed: dict[float, np.ndarray] = {}
+
+    def H_of(omega: np.ndarray) -> np.ndarray:
+        new = np.array([w for w in np.unique(omega) if float(w) not in computed])
+        if new.size:
+            H = frequency_response(cl, new)
+            if not np.all(np.isfinite(H)):
+                raise AnalysisError("closed-loop frequency response is not finite (a pole on the imaginary axis?)")
+            computed.update(zip(new.tolist(), np.moveaxis(H, -1, 0)))
+        return np.stack([computed[float(w)] for w in omega], axis=-1)
+
     def M_of(omega: np.ndarray) -> np.ndarray:
-        H = frequency_response(cl, omega)
-        if not np.all(np.isfinite(H)):
-            raise AnalysisError("closed-loop frequency response is not finite (a pole on the imaginary axis?)")
-        return H[:n_z_unc, :n_w_unc]
+        return H_of(omega)[:n_z_unc, :n_w_unc]
 
     def upper_of(omega: np.ndarray) -> np.ndarray:
         return mu_bounds(M_of(omega), gp.structure).upper
@@ -203,7 +212,7 @@ def verify_controller(
         omega=omega,
         mu_upper=full.upper,
         mu_lower=full.lower,
-        sigma_max=sigma_max(frequency_response(cl, omega)),
+        sigma_max=sigma_max(H_of(omega)),
         rs_upper=rs_upper,
         rs_lower=rs_lower,
         np_sigma=np_sigma,
