@@ -48,6 +48,9 @@ __all__ = ["worst_case_analysis", "realize_perturbation", "close_perturbation", 
 
 #: Relative width at which the worst-case gain bisection stops (upper / lower bracket of the bound).
 GAIN_TOLERANCE = 0.005
+#: Tolerance of the scaling optimization in the bisection's tests: only "below 1 or not" is needed there, and
+#: any scaling gives a valid bound, so the descent may stop early (ball K_hat: 0.82 -> 0.58 s CPU against 1e-6).
+TEST_TOLERANCE = 1e-4
 #: Real blocks up to this many get every corner of the parameter box tried as a worst-case candidate.
 MAX_CORNER_BLOCKS = 6
 #: Frequencies (the worst of the grid) at which lower-bound perturbations are tried.
@@ -319,8 +322,12 @@ def _real_destabilizing(M: ct.StateSpace, struct: BlockStructure, rows_u, cols_u
 
 
 def _gain_upper(M: np.ndarray, omega: np.ndarray, aug: BlockStructure, n_zu: int, start_low: float,
-                start_high: float, notes: list, prior: np.ndarray | None = None):
+                start_high: float, notes: list, prior: np.ndarray | None = None,
+                d_guess: np.ndarray | None = None):
     """Skewed-mu bisection of the worst-case gain on the grid.
+
+    ``d_guess`` (``(n_blocks of aug, F)``, positive) are scalings tried first at each frequency: where
+    ``sigma_max(D M_g D^-1) < 1`` the level is certified without a mu computation (any D is a valid bound).
 
     Returns (bound, its frequency, the last level not certified, the certified level per frequency).
     """
@@ -337,7 +344,15 @@ def _gain_upper(M: np.ndarray, omega: np.ndarray, aug: BlockStructure, n_zu: int
             return np.ones(0, dtype=bool)
         Mh = M[..., idx].copy()
         Mh[n_zu:] /= g
-        ok = mu_bounds(Mh, aug).upper < 1.0
+        ok = np.zeros(idx.size, dtype=bool)
+        if d_guess is not None:
+            dz = np.repeat(d_guess[:, idx], [b.n_z for b in aug.blocks], axis=0)  # (n_z, F)
+            dw = np.repeat(d_guess[:, idx], [b.n_w for b in aug.blocks], axis=0)
+            scaled = np.moveaxis(dz[:, None, :] * Mh / dw[None, :, :], -1, 0)
+            ok = np.linalg.svd(scaled, compute_uv=False)[:, 0] < 1.0 - 1e-9
+        rest = np.flatnonzero(~ok)
+        if rest.size:
+            ok[rest] = mu_bounds(Mh[..., rest], aug, tol=TEST_TOLERANCE).upper < 1.0
         certified[idx[ok]] = np.minimum(certified[idx[ok]], g)
         return ok
 
@@ -561,9 +576,17 @@ def worst_case_analysis(
     prior = (np.asarray(v.mu_upper) if len(pblocks) == 1 and (pblocks[0].kind == "complex_full" or
                                                                (pblocks[0].n_w == 1 and not pblocks[0].is_real))
              and np.asarray(v.mu_upper).shape == omega.shape else None)
+    # the verification's D scalings of the same blocks as a first guess of the bisection's (the structure's
+    # order mapped to the uncertainty blocks, then the one performance block)
+    d_guess = None
+    d_full = None if v.d_scales is None else np.asarray(v.d_scales, dtype=float)
+    if d_full is not None and d_full.shape == (len(structure.blocks), omega.size) and len(perf) == 1 \
+            and np.all(np.isfinite(d_full)) and np.all(d_full > 0):
+        d_guess = d_full[list(unc) + [perf[0]]]
     if mu_up < 1.0:
         upper, upper_omega, lo_level, certified = _gain_upper(M_aug, omega, aug, nzu, best[0],
-                                                              best[0] * (1 + 2 * GAIN_TOLERANCE), notes, prior)
+                                                              best[0] * (1 + 2 * GAIN_TOLERANCE), notes, prior,
+                                                              d_guess)
         top = np.argsort(-np.where(np.isfinite(certified), certified, 0.0))[:N_CANDIDATE_FREQUENCIES]
         top = np.setdiff1d(top, first)
         if top.size and upper > best[0] * (1 + 2 * GAIN_TOLERANCE):  # a second look where the bound is attained
