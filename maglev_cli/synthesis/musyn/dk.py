@@ -20,8 +20,8 @@ in the messages.
 
 ``max_iterations`` is the number of tries. Each D step starts from the best iteration so far (the
 base); a try within 1 % of the base's mu has converged and ends the loop; a worse one is followed by
-the next variant from the same base (the configured D orders, the automatic order, the minimax
-constant D, uniform orders 1 and 2). The loop also stops at ``max_iterations``, at ``target_mu``, or
+the next variant from the same base (the configured D orders, the automatic order, uniform orders 2
+and 1, the minimax constant D; at most four). The loop also stops at ``max_iterations``, at ``target_mu``, or
 when the variants of the base are used up; the best iteration's controller is the design's
 controller, and every try is in the messages.
 """
@@ -87,7 +87,7 @@ def dk_iteration(
     iteration so far; an iteration that lowers the best mu by at least IMPROVEMENT becomes the base.
     A try within STALL (1 %) above the base has converged and ends the loop. A worse try is not the
     end: the next try starts from the same base with the next D-step variant (:func:`_variants`: the
-    configured orders, ``auto``, the minimax constant D, other uniform orders); the loop also stops
+    configured orders, ``auto``, uniform orders 2 and 1, the minimax constant D); the loop also stops
     when all variants of the base are used up, at ``target_mu``, or after ``max_iterations`` tries.
     """
     if gp.structure is None:
@@ -116,10 +116,14 @@ def dk_iteration(
             check=check,
         )
 
-    def d_step(v: VerificationResult, orders_now):
+    def d_step(v: VerificationResult, orders_now, K_prev, attempt):
         cost = _next_gamma_cost(gp, design) if orders_now == "auto" else None
         data = _tamed_scalings(v)
         fit = fit_dscalings(v.omega, list(data), orders_now, weight=_fit_weight(v), mu_cost=cost)
+        if orders_now != "auto":
+            fit, text = _fit_no_worse_than_data(gp, K_prev, v.omega, data, fit, _fit_weight(v))
+            if text:
+                note(f"try {attempt}: {text}")
         P = scaled_plant(gp.system, scaling_systems(fit, gp.structure), gp.n_y, gp.n_u)
         orders_fit = tuple(int(o) for o in fit.orders)
         return P, orders_fit, _dscales_record(v.omega, data, fit.systems, orders_fit)
@@ -166,7 +170,7 @@ def dk_iteration(
             label = "D-G-K" if h is not None else label
         if h is None and variant != CONSTANT:
             try:
-                P_k, d_order, dscales = d_step(v_prev, variant)
+                P_k, d_order, dscales = d_step(v_prev, variant, K_prev, attempt)
                 # The assumptions were checked on P at k = 1. Stable, minimum-phase D scalings on the w and z
                 # channels change neither stabilizability/detectability nor the rank and zero conditions,
                 # but wide scalings make the numerical rank tests unreliable; the result is verified anyway.
@@ -221,11 +225,13 @@ def dk_iteration(
 def _variants(orders, n_blocks: int) -> list:
     """The D-step variants tried from one base, in order: configured, then alternatives.
 
-    The configured orders first, then the automatic order, the minimax constant D (the K step then
-    reaches at most the base's constant-D peak) and the uniform orders 1 and 2 not yet listed.
+    The configured orders first, then the automatic order and the uniform orders 2 and 1 not yet listed,
+    the minimax constant D last (it is also the fallback when a dynamic D gives no K step). Measured: a
+    constant-D try after a worse step never helped (ball 1.04-1.10 and amb_axis 0.92-0.97 against bases of
+    0.76 and 0.62), a second order helped once (ball 0.957 -> 0.823).
     """
     out = [orders]
-    for alt in ("auto", CONSTANT, [1] * (n_blocks - 1), [2] * (n_blocks - 1)):
+    for alt in ("auto", [2] * (n_blocks - 1), [1] * (n_blocks - 1), CONSTANT):
         if alt not in out:
             out.append(alt)
     return out[:4]
@@ -265,6 +271,52 @@ def _first_k_step(gp: GeneralizedPlant, design: DKIterationDesign, k_step, n_blo
     if sc.badly_scaled or sc.applied:
         note(f"initial_d auto: {sc.summary(names)}; {'; '.join(sc.notes)}")
     return sc.result
+
+
+FIT_SLACK = 0.02
+"""A fit whose scaled peak with the previous controller is more than 2 % above the data's is refitted one order up."""
+FIT_MAX_ORDER = 4
+
+
+def _scaled_peak(M: np.ndarray, structure, mags: np.ndarray) -> float:
+    """``max_omega sigma_max(D M D^-1)`` for per-block magnitudes ``mags`` (n_blocks, F) on the grid of ``M``."""
+    dz, dw = np.ones((structure.n_z, M.shape[2])), np.ones((structure.n_w, M.shape[2]))
+    for j, (zs, ws) in enumerate(zip(structure.z_slices(), structure.w_slices())):
+        dz[zs], dw[ws] = mags[j], mags[j]
+    return float(np.max(sigma_max(dz[:, None, :] * M / dw[None, :, :])))
+
+
+def _fit_no_worse_than_data(gp: GeneralizedPlant, K: ct.StateSpace, omega, data, fit, weight):
+    """The fit, or a higher-order one, whose scaled peak with ``K`` is not above the data's by FIT_SLACK.
+
+    The D data make ``max sigma_max(D M D^-1)`` of the previous closed loop about its mu bound; a fit
+    that misses the data near the peak makes the next K step's problem worse than the data promise
+    (issue 16: never let a fit make the scaled problem worse than the data). Every block's order is
+    raised by one (up to FIT_MAX_ORDER) while that happens; the fit with the lowest scaled peak is kept.
+    """
+    st = gp.structure
+    M = frequency_response(lower_lft(gp.system, K, gp.n_y, gp.n_u), omega)[: st.n_z, : st.n_w]
+    d = np.asarray(data, dtype=float)
+    target = _scaled_peak(M, st, d / d[-1:])
+    peak = _scaled_peak(M, st, np.array([f.magnitude(omega) for f in fit.fits]))
+    if peak <= (1 + FIT_SLACK) * target:
+        return fit, ""
+    best, best_peak, first_peak = fit, peak, peak
+    orders = [int(o) for o in fit.orders[:-1]]
+    while min(orders) < FIT_MAX_ORDER and best_peak > (1 + FIT_SLACK) * target:
+        orders = [min(o + 1, FIT_MAX_ORDER) for o in orders]
+        try:
+            trial = fit_dscalings(omega, list(data), orders, weight=weight)
+        except MaglevError:
+            break
+        p = _scaled_peak(M, st, np.array([f.magnitude(omega) for f in trial.fits]))
+        if p < best_peak:
+            best, best_peak = trial, p
+    if best is fit:
+        return fit, (f"D fit's scaled peak {first_peak:.4g} is above the data's {target:.4g}; no higher order "
+                     "does better")
+    return best, (f"D fit's scaled peak {first_peak:.4g} was above the data's {target:.4g}: refitted at orders "
+                  f"{list(best.orders[:-1])} (peak {best_peak:.4g})")
 
 
 def _fit_weight(v: VerificationResult) -> np.ndarray:
