@@ -212,7 +212,7 @@ def choose_realization(K: ct.StateSpace, loop: LoopModel, precision: str, realiz
                  f"{w.memory['states']:4d} B states; max |z| {w.max_abs_pole:.7f} (float64 "
                  f"{w.reference_max_abs_pole:.7f}), step error {w.step_error:.2e}, smallest safe "
                  f"{w.smallest_safe_bits if w.smallest_safe_bits is not None else '-'} bits"
-                 f"{f', {w.accumulators} mode(s) rounded onto |z| = 1 (pure accumulators)' if w.accumulators else ''}"
+                 f"{f', {w.accumulators} mode(s) on |z| = 1 after rounding (pure accumulators)' if w.accumulators else ''}"
                  f"{'' if w.ok else ': ' + '; '.join(w.problems)}")
     if candidates and not any(w.reference_max_abs_pole < 1.0 - STABILITY_MARGIN for w in candidates):
         radius = candidates[0].reference_max_abs_pole
