@@ -302,7 +302,8 @@ def build_generalized_plant(spec: Spec, plant: PlantModel, design_key: str | Non
             raise SpecError(
                 f"uncertainty[{i}].kind",
                 "a real scalar block belongs to a physical parameter, not to a dynamic channel: declare it under "
-                "plant.uncertain_parameters (or use a disturbance_filter system) and it is added to the structure "
+                "plant.uncertain_parameters, or as {nominal, percent | range | deviation} in plant.parameters of a "
+                "plant given as an LTI form (or use a disturbance_filter system), and it is added to the structure "
                 "automatically",
             )
     # Named dynamic uncertainty first, on the interconnection as written (dynamic_uncertainty.py).
