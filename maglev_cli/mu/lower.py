@@ -321,7 +321,12 @@ def refine_lower(M, lay, upper, lo, wo, vecs, tol, max_iter):
     deltas = [_delta_from(a2, w2, q2, lay)]
     if not real:
         l2, wo2 = _certify(M, lay, r_f, np.concatenate(deltas), (a2, w2))
-        _keep_better(lo, wo, need, l2, wo2)
+        if many_blocks(lay) and F > 1:
+            a, w, q = a.copy(), w.copy(), q.copy()
+            improved = _keep_better(lo, wo, need, l2, wo2, a, w, a2, w2, q, q2)
+            _continue_complex(M, lay, upper, lo, wo, a, w, q, improved, tol, max_iter)
+        else:
+            _keep_better(lo, wo, need, l2, wo2)
         return lo, wo
     # The real gains at which some eigenvalue of M Delta is real form a cone of
     # lower dimension; random points of the box (fixed seed) reach more of it.
@@ -339,9 +344,10 @@ def refine_lower(M, lay, upper, lo, wo, vecs, tol, max_iter):
     return lo, wo
 
 
-def _keep_better(lo, wo, need, l2, wo2, x=None, y=None, x2=None, y2=None):
+def _keep_better(lo, wo, need, l2, wo2, x=None, y=None, x2=None, y2=None, q=None, q2=None):
     """Keep, per frequency, the best of lo and the candidates l2 (len(l2) = k len(need),
-    k blocks of candidates in the order of need); returns the improved frequencies."""
+    k blocks of candidates in the order of need), with their vectors x, y (and q);
+    returns the improved frequencies."""
     n = need.size
     improved = []
     for k in range(l2.size // n):
@@ -352,8 +358,43 @@ def _keep_better(lo, wo, need, l2, wo2, x=None, y=None, x2=None, y2=None):
         wo[idx] = wo2[sl][better]
         if x is not None:
             x[idx], y[idx] = x2[sl][better], y2[sl][better]
+        if q is not None:
+            q[idx] = q2[sl][better]
         improved.append(idx)
     return np.unique(np.concatenate(improved))
+
+
+def _continue_complex(M, lay, upper, lo, wo, a, w, q, active, tol, max_iter):
+    """Grid continuation of the complex lower bound with many blocks, in place on lo, wo, a, w, q.
+
+    As :func:`_continue_along_grid` for real blocks: each round, every frequency in
+    ``active`` starts the power iteration at those neighbours whose lower bound is
+    relatively (as a fraction of their upper bound) further below by more than
+    _PRUNE, from its own final vectors; a neighbour that gains more than _PROPAGATE
+    passes its result on in the next round (at most _MAX_ROUNDS rounds).  With many
+    blocks the power iteration has many fixed points, and a better one found at one
+    frequency usually exists at the next (bench/mu_blocks.py).
+    """
+    F = M.shape[0]
+    for _ in range(_MAX_ROUNDS):
+        src = np.concatenate([active, active])
+        dst = np.concatenate([active - 1, active + 1])
+        inside = (dst >= 0) & (dst < F)
+        src, dst = src[inside], dst[inside]
+        frac = lo / np.where(upper > 0, upper, 1.0)
+        room = (lo[dst] < (1.0 - 10 * tol) * upper[dst]) & (frac[src] > frac[dst] + _PRUNE)
+        src, dst = src[room], dst[room]
+        if dst.size == 0:
+            break
+        a2, w2, q2 = _power_iteration(M, lay, dst, _w_side(a[src], w[src], q[src], lay), w[src], tol, max_iter)
+        l2, wo2 = _certify(M, lay, dst, _delta_from(a2, w2, q2, lay), (a2, w2))
+        order = np.argsort(l2)  # the better of two candidates for one frequency is assigned last
+        dst, l2, wo2, a2, w2, q2 = dst[order], l2[order], wo2[order], a2[order], w2[order], q2[order]
+        old = lo[dst].copy()
+        better = l2 > old
+        d = dst[better]
+        lo[d], wo[d], a[d], w[d], q[d] = l2[better], wo2[better], a2[better], w2[better], q2[better]
+        active = np.unique(dst[l2 > old * (1.0 + _PROPAGATE)])
 
 
 def _continue_along_grid(M, lay, upper, lo, wo, x, y, active, tol):
