@@ -13,7 +13,10 @@ run it measures
 5. mu bounds alone: maglev's ``mu_bounds`` against dkpy's ``SsvLmiBisection``
    on the same 1000 closed-loop matrices;
 6. mixed mu on the levitated-ball loop;
-7. complex mu bounds for 4, 16 and 64 scalar blocks on 300 frequencies (:mod:`mu_blocks`).
+7. complex mu bounds for 4, 16 and 64 scalar blocks on 300 frequencies (:mod:`mu_blocks`);
+8. optimal-gamma H-infinity synthesis against a plain SB10AD bisection on the
+   beam and random plants of order 10, 40, 160 (:mod:`hinf_scaling`);
+9. one D-K iteration against plant order 10, 40, 160 (:mod:`dk_scaling`).
 
 Every stage is independent: one that fails prints its error and the others
 still run; the final table says FAILED where a number is missing. What the
@@ -412,6 +415,9 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-points", type=int, default=4000, help="log-spaced points of the common re-check grid")
     ap.add_argument("--cli-timeout", type=float, default=600.0, help="seconds before the CLI run is killed")
     ap.add_argument("--skip-pipeline", action="store_true", help="skip stage 1 (library and CLI design runs)")
+    ap.add_argument("--skip-scaling", action="store_true", help="skip stages 8 and 9 (cost against plant order)")
+    ap.add_argument("--scaling-orders", type=int, nargs="+", default=[10, 40, 160],
+                    help="plant orders of stages 8 and 9, default 10 40 160")
     ap.add_argument("--quick", action="store_true", help="smoke test: 1 dkpy iteration, 20/decade, 200 mu frequencies")
     ap.add_argument("--json", type=Path, default=None, help="also write the measured numbers to this JSON file")
     args = ap.parse_args(argv)
@@ -491,6 +497,21 @@ def main(argv=None) -> int:
         results["mu_blocks"] = run_mu_blocks(dkpy=5, timeout_s=args.mu_timeout)
     except Exception as exc:  # noqa: BLE001
         report_failure(results, "mu_blocks", exc)
+
+    if not args.skip_scaling:
+        import dk_scaling
+        import hinf_scaling
+
+        header("8. optimal-gamma H-infinity synthesis vs plain SB10AD (bench/hinf_scaling.py)")
+        try:
+            hinf_scaling.main(["--orders", *map(str, args.scaling_orders)])
+        except Exception as exc:  # noqa: BLE001
+            report_failure(results, "hinf_scaling", exc)
+        header("9. one D-K iteration vs plant order (bench/dk_scaling.py)")
+        try:
+            dk_scaling.main(["--orders", *map(str, args.scaling_orders)])
+        except Exception as exc:  # noqa: BLE001
+            report_failure(results, "dk_scaling", exc)
 
     summary(results)
     total = time.perf_counter() - t_start
