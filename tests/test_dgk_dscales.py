@@ -57,3 +57,20 @@ def test_dgk_iterations_carry_dscales_through_the_file_and_the_figure(tmp_path):
     assert back.g_orders == rec.g_orders and back.orders == rec.orders
     assert figures.gscales_figure(its, ("delta_k", "perf"), "G", 60) is not None
     assert figures.dscales_figure(its, ("delta_k", "perf"), "D", 60) is not None
+
+
+def test_figures_take_iterations_on_different_grids():
+    """Each iteration's grid is refined around its own peaks (the ball's have 429 and 411 points): both figures
+    draw records of different lengths."""
+    from types import SimpleNamespace
+
+    from maglev_cli.results import DScalesRecord
+
+    its = []
+    for k, F in ((2, 50), (3, 41)):
+        w = np.logspace(-1, 2, F)
+        g = np.vstack([0.3 * np.arctan(w), np.zeros(F)])
+        its.append(SimpleNamespace(k=k, dscales=DScalesRecord(w, np.vstack([1 + w, np.ones(F)]),
+                                                              np.vstack([1 + w, np.ones(F)]), (1, 0), g, (2, 0))))
+    assert figures.gscales_figure(its, ("delta", "perf"), "G", 60) is not None
+    assert figures.dscales_figure(its, ("delta", "perf"), "D", 60) is not None

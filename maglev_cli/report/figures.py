@@ -252,8 +252,12 @@ def gscales_figure(iterations: list, block_names, title: str, dpi: int) -> str |
               and getattr(it.dscales, "g_fit", None) is not None]
     if not usable:
         return None
-    g_any = np.any([np.abs(it.dscales.g_fit) > 0 for it in usable], axis=(0, 2))
-    blocks = [j for j in range(usable[0].dscales.g_fit.shape[0]) if g_any[j]]
+    # iterations have their own grids (refined around their peaks): per iteration, then combined
+    n_blocks = max(it.dscales.g_fit.shape[0] for it in usable)
+    g_any = np.zeros(n_blocks, dtype=bool)
+    for it in usable:
+        g_any[: it.dscales.g_fit.shape[0]] |= np.any(np.abs(it.dscales.g_fit) > 0, axis=1)
+    blocks = [j for j in range(n_blocks) if g_any[j]]
     if not blocks:
         return None
     cols = min(len(blocks), 2)
@@ -263,6 +267,8 @@ def gscales_figure(iterations: list, block_names, title: str, dpi: int) -> str |
     for j, ax in zip(blocks, axes.ravel()):
         for it, color in zip(usable, colors):
             g = it.dscales.g_fit
+            if j >= g.shape[0]:
+                continue
             order = it.dscales.g_orders[j] if j < len(it.dscales.g_orders) else "?"
             x, y = thin(it.dscales.omega, g[j], n=400)
             ax.semilogx(x, y, color=color, linewidth=1.4, label=f"k = {it.k}: [p; q] order {order}")
