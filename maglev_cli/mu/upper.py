@@ -60,12 +60,19 @@ def _osborne(M: np.ndarray, lay: Layout, sweeps: int = 12) -> np.ndarray:
     x = np.zeros((F, nb))
     if nb == 1:
         return x
-    # Ez^T |M|^2 Ew as two matrix products: a three-operand einsum sums over all
-    # index combinations at once, O(F n^4) (16 s of 30 at 64 blocks).
-    N2 = np.ascontiguousarray(lay.Ez.T @ (np.abs(M) ** 2) @ lay.Ew)
+    # Ez^T |M|^2 Ew: with many blocks as two matrix products, since a three-operand
+    # einsum sums over all index combinations at once, O(F n^4) (16 s of 30 at 64
+    # blocks); small structures keep the einsum, whose rounding their descents (and
+    # the reference numbers of the papers' loops) were tuned on.
+    if many_blocks(lay):
+        N2 = np.ascontiguousarray(lay.Ez.T @ (np.abs(M) ** 2) @ lay.Ew)
+    else:
+        N2 = np.einsum("zi,fzw,wj->fij", lay.Ez, np.abs(M) ** 2, lay.Ew)
     idx = np.arange(nb)
     N2[:, idx, idx] = 0.0
-    N2T = np.ascontiguousarray(np.swapaxes(N2, 1, 2))
+    N2T = np.swapaxes(N2, 1, 2)
+    if many_blocks(lay):
+        N2T = np.ascontiguousarray(N2T)  # columns read as contiguous rows
     tiny = 1e-300
     for _ in range(sweeps):
         for i in range(nb):
