@@ -23,6 +23,15 @@ upper bounds (:mod:`.mu_shapes`): one scalar per block can be far from tight
 (a real ``delta I_2`` on a rotation has mu = 0, but every scalar D, G gives 1).
 The result still reports one scalar per block (see ``MuBoundsResult``).
 
+Structures with many blocks (``common.MANY_BLOCKS``, 8, and no repeated scalar)
+take settings for large matrices, where the O(n^3) decompositions and not Python
+overhead are the cost: the complex descent on the Gram matrix with a shorter
+schedule and a per-step test of 1e-4 (:mod:`.mu_upper`), and a lower bound
+certified from the power iteration's tracked eigenpair, one random restart and
+grid continuation (:mod:`.mu_lower`).  64 blocks on 300 frequencies
+(``bench/mu_blocks.py``): a quarter of the time, the upper bound within 1e-3 of the
+five-stage descent's.
+
 Why our own code: python-control has no mu; the Python packages that do (for
 example dkpy) solve one cvxpy LMI per frequency, far too slow for dense grids
 inside a D-K loop, and give no certified worst-case perturbation.
