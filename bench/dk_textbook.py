@@ -7,7 +7,12 @@ full performance block, as in the book. Prints our path (mu upper bound per try,
 ``d_order`` 4 (the book's fits) and ``auto``, with wall and process CPU time.
 
 Run: ``.venv/bin/python bench/dk_textbook.py [max_iterations]`` (dkpy must be installed: ``make bench`` does it).
-The published path is not embedded here: compare the printed numbers with Table 8.2 of the book.
+
+Published path (:data:`PUBLISHED`): the book's Table 8.2 stops after 3 iterations (1.1798, 1.0275, 1.0207);
+the book's MATLAB file for Section 8.12.4 (``Sec8_124.m``, "File updated August 2008", distributed with the
+book's programs) continues to 11 iterations, 4th-order fits, grid logspace(-3, 3, 61), and notes that MATLAB's
+automatic dksyn gave 1.212, 1.049, 1.050, 1.053. The optimal D of Lundstrom et al. gives 0.9740. Targets
+(issue 16): after 3 iterations at most 1.0207, after 10 within 1 % of the final 0.9976.
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ def plant() -> GeneralizedPlant:
 
 
 ORDERS = (4, "auto")
+PUBLISHED = (1.1798, 1.0275, 1.0207, 1.0130, 1.0069, 1.0023, 0.9998, 0.9984, 0.9975, 0.9976, 0.9977)
+"""mu per iteration, Skogestad & Postlethwaite Sec8_124.m (manual D-K with fitfrd order 4)."""
 
 
 def main() -> None:
@@ -48,10 +55,15 @@ def main() -> None:
         design = DKIterationDesign(method="dk_iteration", max_iterations=n, d_order=order)
         t0, c0 = time.perf_counter(), time.process_time()
         its, best, msgs = dk_iteration(
-            gp, design, lambda K: verify_controller(gp, K, "full", omega_min=1e-3, omega_max=1e3, points_per_decade=30),
+            gp, design, lambda K: verify_controller(gp, K, "full", omega_min=1e-3, omega_max=1e3, points_per_decade=10),
             print)
-        print(f"d_order {order}: path {[round(it.mu_peak, 4) for it in its]}; best {its[best].mu_peak:.4f} "
+        path = [it.mu_peak for it in its]
+        print(f"d_order {order}: path {[round(m, 4) for m in path]}; best {its[best].mu_peak:.4f} "
               f"(try {best + 1}); wall {time.perf_counter() - t0:.1f} s, cpu {time.process_time() - c0:.1f} s")
+        after3 = min(path[:3])
+        print(f"  after 3: {after3:.4f} (published {PUBLISHED[2]}: {'met' if after3 <= PUBLISHED[2] else 'not met'}); "
+              f"best of {len(path)}: {min(path):.4f} vs published final {PUBLISHED[9]} "
+              f"({100 * (min(path) / PUBLISHED[9] - 1):+.2f} %)")
 
 
 if __name__ == "__main__":

@@ -170,6 +170,10 @@ class DKIterationDesign(_GammaSearch):
 
     family = "riccati"
     method: Literal["dk_iteration"]
+    # K steps at (1 + 0.001) gamma_opt (MATLAB's hinfsyn in a D-K loop: Tolgam 1e-3): each step's margin is
+    # lost from mu, 1 % per iteration at the H-infinity default (Skogestad & Postlethwaite's Table 8.2
+    # plant: 1.0495 -> 1.0365 at the second iteration).
+    gamma_margin: float = Field(0.001, ge=0.0, le=1.0)
     first_gamma: float | Literal["optimal"] = "optimal"
     max_iterations: int = Field(1, ge=1, le=50)
     d_order: (Annotated[int, Field(ge=0, le=MAX_D_ORDER)] | Literal["auto"]

@@ -6,7 +6,7 @@ Read by :mod:`maglev_cli.spec.keys` to refuse unknown keys before pydantic is im
 # fmt: off
 ROOT = 'Spec'
 
-SOURCES_SHA256 = '9018c68c54aff07df34159ec20bd16ffb60f364e38203af2295650c33cc1dace'
+SOURCES_SHA256 = '479e34eacde0dd864923b67ce2a9069ebd1f17551ef2009d492e557d53f4b7a0'
 
 TABLE = {'AnalysisSpec': {'omega_min': None, 'omega_max': None, 'points_per_decade': None},
  'BlockConnection': {'system': None, 'input': None, 'output': None},
