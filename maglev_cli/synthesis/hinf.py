@@ -523,29 +523,101 @@ def hinf_synthesis(
 
     # The optimum by the Riccati existence conditions on the balanced plant (no controller, no norm per
     # candidate); the controller once at the design level, its achieved norm checked once.
-    gamma_opt, steps, _ = _optimal_gamma(sc.P, n_y, n_u, gamma_tolerance, max_bisection_steps)
-    g = gamma_opt * (1.0 + gamma_margin)
     # SLICOT's central controllers near the optimum overshoot their level by ~1e-5 relative: the norm check
-    # allows the bisection's own tolerance (a level within it of the optimum is what the search promises).
+    # allows the search's own tolerance (a level within it of the optimum is what the search promises).
     check_tol = max(gamma_tolerance, verify_tol)
-    K, why, worst, norm = attempt(g, check_tol)
     notes: tuple[str, ...] = ()
-    if K is None:
+    try:
+        gamma_opt, steps, _ = _optimal_gamma(sc.P, n_y, n_u, gamma_tolerance, max_bisection_steps)
+    except SynthesisError as exc:
+        gamma_opt, steps, failure = None, 0, str(exc)
+    K = None
+    if gamma_opt is not None:
+        g = gamma_opt * (1.0 + gamma_margin)
+        K, why, worst, norm = attempt(g, check_tol)
         # Mathematically every gamma above the optimum is achievable; numerically SB10FD can fail on an
         # ill-conditioned plant at one gamma and succeed next to it. Try a little higher.
         for factor in (1.02, 1.05, 1.1):
-            g2 = g * factor
-            K, why2, worst, norm = attempt(g2, check_tol)
             if K is not None:
-                notes = (f"SB10FD failed at gamma = {g:.6g} ({why}); designed at {g2:.6g}",)
-                g = g2
                 break
-        else:
-            raise SynthesisError(
-                f"the Riccati conditions hold down to gamma = {gamma_opt:.6g}, but no verified controller was "
-                f"found up to {g * 1.1:.6g} (at {g:.6g}: {why}); raise gamma_margin, or scale the plant"
-            )
+            K, why2, worst, norm = attempt(g * factor, check_tol)
+            if K is not None:
+                notes = (f"SB10FD failed at gamma = {g:.6g} ({why}); designed at {g * factor:.6g}",)
+                g *= factor
+        failure = f"the Riccati conditions hold down to gamma = {gamma_opt:.6g}, but the controller there fails ({why})"
+    if K is None:
+        # Nearly singular problems (D12 or D21 of relative size 1e-6, the LMI method's regularized reference
+        # problems) make the Hamiltonians' data 1e12 large and the Riccati test unreliable: fall back on the
+        # search that verifies every candidate's controller.
+        gamma_opt, K, g, worst, norm, steps2, more = _verified_search(P, n_y, n_u, attempt, gamma_margin,
+                                                                      gamma_tolerance, max_bisection_steps)
+        steps += steps2
+        notes = (f"{failure}; the verified bisection (a controller per candidate) gave gamma_opt = "
+                 f"{gamma_opt:.6g}", *more)
     return HinfResult(K, g, gamma_opt, norm, worst, steps, time.perf_counter() - t0, notes)
+
+
+def _verified_search(P, n_y: int, n_u: int, attempt, gamma_margin: float, gamma_tolerance: float, max_steps: int):
+    """The fallback search: a gamma counts if SB10FD's controller there is verified (stable, norm <= gamma).
+
+    Slower (a controller and a norm per candidate) and not monotone within ~1e-5 of the optimum, but it
+    trusts only what it checked. Returns ``(gamma_opt, K, level, worst_pole, norm, steps, notes)``.
+    """
+    steps = 0
+    hi = max(1.0, _lower_bound(P, n_y, n_u))
+    best = None
+    why = ""
+    while steps < max_steps:
+        steps += 1
+        K, why, worst, norm = attempt(hi)
+        if K is not None:
+            best = (hi, K, worst, norm)
+            break
+        hi *= 4.0
+    if best is None:
+        raise SynthesisError(
+            f"no achievable gamma up to {hi:.3g} within {max_steps} steps (last failure: {why}); "
+            "check the weights and the interconnection"
+        )
+    lo = max(_lower_bound(P, n_y, n_u), 0.0)
+    if lo <= 0 or lo >= hi:
+        lo = hi / 2.0
+        while steps < max_steps:
+            steps += 1
+            K, why, worst, norm = attempt(lo)
+            if K is None:
+                break
+            best = (lo, K, worst, norm)
+            hi, lo = lo, lo / 2.0
+            if lo < 1e-12:
+                break
+    while hi / lo - 1.0 > gamma_tolerance and steps < max_steps:
+        steps += 1
+        mid = math.sqrt(lo * hi)
+        K, why, worst, norm = attempt(mid)
+        if K is not None:
+            hi = mid
+            best = (mid, K, worst, norm)
+        else:
+            lo = mid
+    if hi / lo - 1.0 > gamma_tolerance:
+        raise SynthesisError(
+            f"gamma bisection did not converge in {max_steps} steps (bracket [{lo:.6g}, {hi:.6g}]); "
+            "raise max_bisection_steps or gamma_tolerance"
+        )
+    gamma_opt = hi
+    g = gamma_opt * (1.0 + gamma_margin)
+    K, why, worst, norm = attempt(g)
+    if K is not None:
+        return gamma_opt, K, g, worst, norm, steps, ()
+    for factor in (1.02, 1.05, 1.1):
+        K, _, worst, norm = attempt(g * factor)
+        if K is not None:
+            return gamma_opt, K, g * factor, worst, norm, steps, (
+                f"SB10FD failed at gamma = {g:.6g} ({why}); designed at {g * factor:.6g}",)
+    g, K, worst, norm = best
+    return gamma_opt, K, g, worst, norm, steps, (
+        f"SB10FD failed above the optimum ({why}); kept the verified controller at gamma = {g:.6g}",)
 
 
 def _lower_bound(P: ct.StateSpace, n_y: int, n_u: int) -> float:
