@@ -296,3 +296,23 @@ def test_two_named_forms_on_one_input_compose_in_list_order():
     assert P.input_names == ("w_D", "w_D2", "r", "u")
     closed = frequency_response(upper_lft(P.system, np.diag([0.6, -0.3])), OMEGA)   # [r, u] -> [y, e]
     np.testing.assert_allclose(closed[0, 1], G * (1 + W * 0.6) * (1 - W * 0.3), rtol=1e-10)
+
+
+def test_simulation_case_changes_a_parameter_of_an_lti_plant():
+    """A simulation case may change a named parameter of an LTI-form plant: the poles of
+    ki / (m s^2 - ks) move to +-sqrt(ks / m) (closed form)."""
+    import pathlib
+
+    import yaml
+
+    from maglev_cli.pipeline.stages import simulation_plants
+
+    data = yaml.safe_load((pathlib.Path(__file__).resolve().parents[1] / "specs" / "amb_axis.yaml").read_text())
+    data["simulation"] = {"t_final": 0.05, "reference": 1e-5,
+                          "cases": {"nominal": {}, "stiff": {"parameters": {"ks": 4.4e5}}}}
+    spec = parse_spec(yaml.safe_dump(data))
+    plants = simulation_plants(spec, build_plant(spec).system)
+    m = spec.plant.nominal_values["m"]
+    for case, ks in (("nominal", spec.plant.nominal_values["ks"]), ("stiff", 4.4e5)):
+        poles = np.sort(np.linalg.eigvals(plants[case].A).real)
+        np.testing.assert_allclose(poles, [-np.sqrt(ks / m), np.sqrt(ks / m)], rtol=1e-9)

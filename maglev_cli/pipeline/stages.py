@@ -16,6 +16,7 @@ import control as ct
 import numpy as np
 
 from maglev_cli.errors import MaglevError, ReductionError, SpecError
+from maglev_cli.model.build import plant_with_parameters
 from maglev_cli.model.interconnect import GeneralizedPlant
 from maglev_cli.model.plants import build_plant_model
 from maglev_cli.post.discretize import sampled_data_loop, tustin
@@ -224,8 +225,9 @@ def simulation_plants(spec: Spec, nominal: ct.StateSpace) -> dict[str, ct.StateS
         if not c.parameters:
             out[case] = nominal
             continue
-        if spec.plant.model is None:
-            raise SpecError(f"simulation.cases.{case}.parameters", "parameter changes need a physical plant (plant.model)")
+        if spec.plant.model is None:  # an LTI form with named parameters (plant.parameters)
+            out[case] = plant_with_parameters(spec, c.parameters, f"simulation.cases.{case}.parameters")
+            continue
         try:
             out[case] = build_plant_model(spec.plant.model, {**spec.plant.parameters, **c.parameters}).system
         except SpecError as exc:

@@ -6,7 +6,7 @@ Read by :mod:`maglev_cli.spec.keys` to refuse unknown keys before pydantic is im
 # fmt: off
 ROOT = 'Spec'
 
-SOURCES_SHA256 = '479e34eacde0dd864923b67ce2a9069ebd1f17551ef2009d492e557d53f4b7a0'
+SOURCES_SHA256 = 'a45fd909352f698ec84590ecd14d56bf6e92b8d2748556e73d31b45b749291ad'
 
 TABLE = {'AnalysisSpec': {'omega_min': None, 'omega_max': None, 'points_per_decade': None},
  'BlockConnection': {'system': None, 'input': None, 'output': None},

@@ -84,7 +84,7 @@ class Spec(StrictModel):
         used = set()
         if self.interconnection is not None:
             used = {c.system for c in self.interconnection.blocks if c.system in filters}
-        return len(self.plant.uncertain_parameters) + len(used) + len(self.uncertainty)
+        return len(self.plant.uncertain) + len(used) + len(self.uncertainty)
 
     def _check_blocks(self) -> None:
         names = [b.name for b in self.uncertainty]
