@@ -226,11 +226,11 @@ def robust_performance_check(
             return rows[:, None, None] * frequency_response(M, w)
 
         omega = frequency_grid(M, points_per_decade=points_per_decade)
-        res = mu_bounds(M_rp(omega), rp, omega=omega)
-        # Peaks located with the complex bound (the mixed descent with full D, G on a repeated block is 10x the
-        # cost, and its peaks sit where the complex bound peaks); the mixed bounds are then computed on the
-        # refined grid.
-        omega, _ = refine_peaks(lambda w: mu_bounds(M_rp(w), rp, mixed=False).upper, omega, res.upper, rounds=6)
+        seed = mu_bounds(M_rp(omega), rp, omega=omega, mixed=False)
+        # Peaks located with the complex bound (the mixed descent with full D, G on a repeated block is 6x the
+        # cost, and its peaks sit where the complex bound peaks; the spindle's nominal check: 1.3 s against 7.7 s
+        # of CPU on the base grid); the mixed bounds are then computed once, on the refined grid.
+        omega, _ = refine_peaks(lambda w: mu_bounds(M_rp(w), rp, mixed=False).upper, omega, seed.upper, rounds=6)
         res = mu_bounds(M_rp(omega), rp, omega=omega)
         mu_u, mu_l = res.upper, res.lower
         mu_up, mu_lp, mu_w = res.peak_upper, res.peak_lower, res.peak_omega

@@ -230,8 +230,9 @@ def _design_solve(sp: ScaledPlant, blocks, multiplier, gamma_d: float, eps: floa
         ``last`` is False. ``on_face`` says the face formulation produced the point (its gamma may then
         exceed ``gamma_d`` when ``gamma_d`` was below the optimum).
     """
-    attempts = [("face", SOLVERS)] if multiplier is not None else [
-        ("equality", ("CLARABEL",)), ("face", ("CLARABEL",)), ("equality", ("SCS",))]
+    attempts = [("face", SOLVERS if last else ("CLARABEL",))] if multiplier is not None else [
+        ("equality", ("CLARABEL",)), ("face", ("CLARABEL",))] + ([("equality", ("SCS",))] if last else [])
+    # SCS (first order, slow to reach 1e-8) only at the last level: a higher level for Clarabel is cheaper.
     failures = []
     for kind, solvers in attempts:
         form = lmi_core.formulate(sp.parts, blocks, multiplier)
@@ -241,8 +242,16 @@ def _design_solve(sp: ScaledPlant, blocks, multiplier, gamma_d: float, eps: floa
         else:
             prob = cp.Problem(cp.Minimize(form.gamma), [form.gamma >= gamma_d] + lmis)
         try:
-            solver, elapsed = _solve(prob, solver_options, what, solvers=solvers)
-            return form, solver, elapsed, kind == "face"
+            # Clarabel's "almost solved" point is kept when every LMI holds at it (re-evaluated here, with
+            # the strictness margin); SCS is tried only after Clarabel failed outright or left an LMI violated.
+            solver, elapsed = _solve(prob, solver_options, what, solvers=solvers, accept_inaccurate=True)
+            if not solver.endswith("(inaccurate)"):
+                return form, solver, elapsed, kind == "face"
+            worst = lmi_core.evaluate(form)
+            if all(v <= -0.5 * eps for v in worst.values()):
+                return form, solver, elapsed, kind == "face"
+            failures.append(f"{kind} form: {solver} stopped short with an LMI violated "
+                            f"({max(worst, key=worst.get)}: {max(worst.values()):.3g})")
         except SynthesisError as exc:
             if "infeasible" in str(exc):
                 raise
@@ -285,8 +294,11 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
         raise SynthesisError(f"{what}: the solver returned gamma = {gamma_opt}; the problem is degenerate "
                              "(check that the errors z depend on the exogenous inputs w)")
     # Design solve at (1 + margin) gamma_opt; when the minimization was inaccurate its gamma may sit slightly
-    # outside the feasible set, so the level is raised (margin x3, x10) before giving up.
-    tries = [gamma_margin] + ([3.0 * gamma_margin, 10.0 * gamma_margin] if minimizer.endswith("(inaccurate)") else [])
+    # outside the feasible set, and near the boundary the design solve itself can fail numerically (the
+    # spindle's r = 0.01 odd half at zeta = 1e-3: Clarabel "solver error" at 1.01 gamma_opt, optimal in 20
+    # iterations at 1.03), so the level is raised (margin x2, x3, x10) before giving up; the certified gamma
+    # is the level that succeeded.
+    tries = [gamma_margin, 2.0 * gamma_margin, 3.0 * gamma_margin, 10.0 * gamma_margin]
     for i, m in enumerate(tries):
         gamma_d = gamma_opt * (1.0 + m)
         form, solver, t2, on_face = _design_solve(sp, blocks, multiplier, gamma_d, eps, solver_options,
@@ -310,7 +322,8 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
     # Half the smallest margin of the eliminated LMIs: a bounded Omega achieves it.
     margin = 0.5 * min(-v for v in worst.values())
     oprob, ovar = lmi_core.omega_problem(form, margin, maximize=multiplier is not None)
-    _, t3 = _solve(oprob, solver_options, f"{what} (controller variables)")
+    # An "almost solved" Omega is as good as an optimal one when the full LMI holds at it (checked below).
+    _, t3 = _solve(oprob, solver_options, f"{what} (controller variables)", accept_inaccurate=True)
     omega = np.asarray(ovar.value, float)
     full = float(np.max(np.linalg.eigvalsh(lmi_core.full_lmi(form, omega))))
     worst["performance (12) with the controller variables"] = full
