@@ -415,6 +415,7 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-points", type=int, default=4000, help="log-spaced points of the common re-check grid")
     ap.add_argument("--cli-timeout", type=float, default=600.0, help="seconds before the CLI run is killed")
     ap.add_argument("--skip-pipeline", action="store_true", help="skip stage 1 (library and CLI design runs)")
+    ap.add_argument("--skip-spindle", action="store_true", help="skip stage 8 (the whole spindle spec, minutes)")
     ap.add_argument("--skip-scaling", action="store_true", help="skip stages 8 and 9 (cost against plant order)")
     ap.add_argument("--scaling-orders", type=int, nargs="+", default=[10, 40, 160],
                     help="plant orders of stages 8 and 9, default 10 40 160")
@@ -512,6 +513,16 @@ def main(argv=None) -> int:
             dk_scaling.main(["--orders", *map(str, args.scaling_orders)])
         except Exception as exc:  # noqa: BLE001
             report_failure(results, "dk_scaling", exc)
+
+    if not args.skip_spindle:
+        header("8. maglev design specs/spindle.yaml (bench/spindle.py: wall and CPU time, target under 2 min)")
+        try:
+            import spindle as spindle_bench
+
+            results["spindle"] = {k: v for k, v in spindle_bench.run().items() if k != "progress"}
+            print(f"  wall {results['spindle']['wall_s']:.1f} s, CPU {results['spindle']['cpu_s']:.1f} s")
+        except Exception as exc:  # noqa: BLE001
+            report_failure(results, "spindle", exc)
 
     summary(results)
     total = time.perf_counter() - t_start
