@@ -16,7 +16,8 @@ run it measures
 7. complex mu bounds for 4, 16 and 64 scalar blocks on 300 frequencies (:mod:`mu_blocks`);
 8. optimal-gamma H-infinity synthesis against a plain SB10AD bisection on the
    beam and random plants of order 10, 40, 160 (:mod:`hinf_scaling`);
-9. one D-K iteration against plant order 10, 40, 160 (:mod:`dk_scaling`).
+9. one D-K iteration against plant order 10, 40, 160 (:mod:`dk_scaling`);
+10. the whole spindle spec, wall and CPU time (:mod:`spindle`; ``--skip-spindle`` leaves it out).
 
 Every stage is independent: one that fails prints its error and the others
 still run; the final table says FAILED where a number is missing. What the
@@ -415,7 +416,7 @@ def main(argv=None) -> int:
     ap.add_argument("--grid-points", type=int, default=4000, help="log-spaced points of the common re-check grid")
     ap.add_argument("--cli-timeout", type=float, default=600.0, help="seconds before the CLI run is killed")
     ap.add_argument("--skip-pipeline", action="store_true", help="skip stage 1 (library and CLI design runs)")
-    ap.add_argument("--skip-spindle", action="store_true", help="skip stage 8 (the whole spindle spec, minutes)")
+    ap.add_argument("--skip-spindle", action="store_true", help="skip stage 10 (the whole spindle spec, minutes)")
     ap.add_argument("--skip-scaling", action="store_true", help="skip stages 8 and 9 (cost against plant order)")
     ap.add_argument("--scaling-orders", type=int, nargs="+", default=[10, 40, 160],
                     help="plant orders of stages 8 and 9, default 10 40 160")
@@ -515,7 +516,7 @@ def main(argv=None) -> int:
             report_failure(results, "dk_scaling", exc)
 
     if not args.skip_spindle:
-        header("8. maglev design specs/spindle.yaml (bench/spindle.py: wall and CPU time, target under 2 min)")
+        header("10. maglev design specs/spindle.yaml (bench/spindle.py: wall and CPU time, target under 2 min)")
         try:
             import spindle as spindle_bench
 
