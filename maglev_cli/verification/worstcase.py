@@ -346,10 +346,15 @@ def _gain_upper(M: np.ndarray, omega: np.ndarray, aug: BlockStructure, n_zu: int
         Mh[n_zu:] /= g
         ok = np.zeros(idx.size, dtype=bool)
         if d_guess is not None:
-            dz = np.repeat(d_guess[:, idx], [b.n_z for b in aug.blocks], axis=0)  # (n_z, F)
-            dw = np.repeat(d_guess[:, idx], [b.n_w for b in aug.blocks], axis=0)
-            scaled = np.moveaxis(dz[:, None, :] * Mh / dw[None, :, :], -1, 0)
-            ok = np.linalg.svd(scaled, compute_uv=False)[:, 0] < 1.0 - 1e-9
+            # as given, and with the performance block's d times sqrt(g): that balances the off-diagonal
+            # blocks again after the performance rows were divided by g
+            for factor in (1.0, np.sqrt(g)):
+                d = d_guess[:, idx].copy()
+                d[-1] *= factor
+                dz = np.repeat(d, [b.n_z for b in aug.blocks], axis=0)  # (n_z, F)
+                dw = np.repeat(d, [b.n_w for b in aug.blocks], axis=0)
+                scaled = np.moveaxis(dz[:, None, :] * Mh / dw[None, :, :], -1, 0)
+                ok |= np.linalg.svd(scaled, compute_uv=False)[:, 0] < 1.0 - 1e-9
         rest = np.flatnonzero(~ok)
         if rest.size:
             ok[rest] = mu_bounds(Mh[..., rest], aug, tol=TEST_TOLERANCE).upper < 1.0
