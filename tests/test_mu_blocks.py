@@ -81,3 +81,27 @@ def test_random_many_blocks_ordered_and_certified(seed):
         assert np.abs(np.diag(D)).max() == pytest.approx(1.0 / res.lower[f], rel=1e-9)
         smin = np.linalg.svd(np.eye(N) - M[:, :, f] @ D, compute_uv=False)[-1]
         assert smin <= 1e-8 * (1 + np.linalg.norm(M[:, :, f] @ D, 2))
+
+
+def test_many_blocks_with_full_and_real_blocks():
+    # 6 complex scalars, two 2x2 full blocks and a real scalar (9 blocks, 11x11): the
+    # large-structure settings with every block kind that can take them; checked as
+    # above (ordered, upper <= sigma_max, worst perturbation structured and singular).
+    rng = np.random.default_rng(7)
+    blocks = [Block(f"c{i}", "complex_scalar") for i in range(6)]
+    blocks += [Block(f"f{i}", "complex_full", n_w=2, n_z=2) for i in range(2)] + [Block("r", "real_scalar")]
+    st = BlockStructure.of(blocks)
+    assert many_blocks(Layout(st))
+    F = 30
+    M = _crandn(rng, 11, 11, F)
+    res = mu_bounds(M, st)
+    sig = np.array([np.linalg.norm(M[:, :, f], 2) for f in range(F)])
+    assert np.all(res.upper >= res.lower) and np.all(res.upper <= sig * (1 + 1e-12)) and np.all(res.lower > 0)
+    cplx = mu_bounds(M, st.complexified())
+    assert np.all(res.upper <= cplx.upper * (1 + 1e-12))  # the mixed bound never exceeds the complex one
+    for f in range(F):
+        D = res.delta_worst[:, :, f]
+        assert np.linalg.norm(D, 2) == pytest.approx(1.0 / res.lower[f], rel=1e-9)
+        assert abs(D[10, 10].imag) <= 1e-9 * max(abs(D[10, 10]), 1e-300)  # the real block's gain is real
+        smin = np.linalg.svd(np.eye(11) - M[:, :, f] @ D, compute_uv=False)[-1]
+        assert smin <= 1e-8 * (1 + np.linalg.norm(M[:, :, f] @ D, 2))
