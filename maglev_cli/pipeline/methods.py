@@ -117,11 +117,15 @@ def _hinf_riccati(inp: MethodInputs) -> DesignResult:
     for m in scaling_messages:
         inp.progress(f"  {m}")
     inp.progress(
-        f"  gamma {h.gamma:.5g} (optimum {h.gamma_optimal if h.gamma_optimal else float('nan'):.5g}), "
-        f"closed-loop norm {h.closed_loop_norm:.5g}, K order {h.controller.nstates}"
+        f"  gamma {h.gamma:.5g} (optimum {h.gamma_optimal if h.gamma_optimal else float('nan'):.5g} by the Riccati "
+        f"conditions, {h.bisection_steps} candidates), achieved closed-loop norm {h.closed_loop_norm:.5g}, "
+        f"K order {h.controller.nstates}"
     )
+    for note in h.notes:
+        inp.progress(f"  {note}")
     verification = {"full": _verify_full(inp, h.controller)} if gp.structure is not None else {}
-    attrs = {"gamma_optimal": h.gamma_optimal, "closed_loop_norm": h.closed_loop_norm, **scaling_attrs}
+    attrs = {"gamma_optimal": h.gamma_optimal, "closed_loop_norm": h.closed_loop_norm,
+             "gamma_search_steps": h.bisection_steps, **scaling_attrs}
     return DesignResult(inp.name, design.method, h.gamma, h.controller, attrs=attrs, verification=verification,
                         messages=tuple(scaling_messages))
 
