@@ -4,6 +4,7 @@
 - :mod:`~maglev_cli.synthesis.lmi.core`: the LMIs with the controller variables eliminated, the reconstruction;
 - :mod:`~maglev_cli.synthesis.lmi.dynamic`: frequency-dependent multipliers (constant delta);
 - :mod:`~maglev_cli.synthesis.lmi.scaling`: balancing, time scaling, the Riccati reference point;
+- :mod:`~maglev_cli.synthesis.lmi.symmetry`: a pairwise channel symmetry split into two half-size problems;
 - :mod:`~maglev_cli.synthesis.lmi.weights`: a control weight's states absorbed into the controller;
 - :mod:`~maglev_cli.synthesis.lmi.check`: the independent re-check (constant-delta grid, robust-performance mu);
 - :mod:`~maglev_cli.synthesis.lmi.design`: the ``hinf_lmi`` / ``robust_lmi`` design methods.

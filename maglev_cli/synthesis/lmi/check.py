@@ -60,7 +60,7 @@ class RobustCheck:
     mu_upper_peak, mu_lower_peak, mu_peak_omega : float
         NaN without the mu analysis.
     rs_mu_upper_peak : float
-        Peak upper bound of mu for the uncertainty blocks alone (robust stability).
+        Peak upper bound of mu for the uncertainty blocks alone (robust stability); NaN unless asked for.
     passed : bool
         Grid stable with norms <= gamma (1 + tol), and mu lower bound <= 1 + tol.
     time_s : float
@@ -159,6 +159,7 @@ def robust_performance_check(
     mu: bool = True,
     points_per_decade: int = 40,
     tol: float = 1e-3,
+    robust_stability: bool = False,
 ) -> RobustCheck:
     """Grid and mixed-mu check of robust performance at level ``gamma``.
 
@@ -179,6 +180,10 @@ def robust_performance_check(
         Density of the mu frequency grid (refined around peaks and lightly damped poles).
     tol : float
         Relative tolerance of the pass test.
+    robust_stability : bool
+        Also compute the mixed-mu peak of the uncertainty blocks alone
+        (``rs_mu_upper_peak``; NaN otherwise). No design stores it, and on the
+        spindle it is a third of the check's CPU time, so it is asked for only.
 
     Returns
     -------
@@ -234,8 +239,9 @@ def robust_performance_check(
         res = mu_bounds(M_rp(omega), rp, omega=omega)
         mu_u, mu_l = res.upper, res.lower
         mu_up, mu_lp, mu_w = res.peak_upper, res.peak_lower, res.peak_omega
-        Mq = frequency_response(M, omega)[: structure.n_z, :n_p]
-        rs_up = mu_bounds(Mq, structure, omega=omega).peak_upper
+        if robust_stability:
+            Mq = frequency_response(M, omega)[: structure.n_z, :n_p]
+            rs_up = mu_bounds(Mq, structure, omega=omega).peak_upper
     passed = bool(stable.all() and norms[worst] <= gamma * (1 + tol) and (not mu or mu_lp <= 1 + tol))
     return RobustCheck(
         gamma, deltas, norms, deltas[worst], float(norms[worst]), bool(stable.all()), omega, mu_u, mu_l,
