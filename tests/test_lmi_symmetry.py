@@ -59,3 +59,18 @@ def test_split_synthesis_equals_the_whole(monkeypatch):
     # The joined multiplier is in the class of eq. (6): D > 0, G = -G'.
     assert np.all(np.linalg.eigvalsh(halves.multiplier["D"]) > 0)
     np.testing.assert_allclose(halves.multiplier["G"], -halves.multiplier["G"].T, atol=1e-12)
+
+
+def test_spindle_has_the_channel_symmetry():
+    """The 4-axis rotor (Table 1, symmetric rotor, equal weights per bearing plane): two halves of 14 states
+    with 4 uncertainty channels, 2 controls and 2 measurements each."""
+    from maglev_cli.model.plants import spindle
+    from maglev_cli.synthesis.lmi.weights import absorb_control_weight
+
+    G = spindle.control_plant(spindle.build({}))
+    f = unbalance.disturbance_filter(1200 * 2 * np.pi / 60, 0.03, zeta=1e-3)
+    P = unbalance.output_disturbance_plant(G, *unbalance.paper_weights(), f)
+    absorbed = absorb_control_weight(P, f.n_p, 4, 4)
+    split = find_split(absorbed.plant, f.n_p, 4, 4)
+    assert split is not None
+    assert [h.nstates for h in split.halves] == [14, 14] and split.sizes == ((4, 2, 2), (4, 2, 2))
