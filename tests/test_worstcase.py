@@ -188,3 +188,14 @@ def test_mixed_real_and_complex_bounds_bracket_sampling():
     assert w.margin_lower == 1.0 / float(np.max(v.rs_upper))
     assert best <= w.gain_upper * (1 + 1e-3)
     assert w.gain_lower <= w.gain_upper and w.gain_lower >= 0.97 * best
+
+
+def test_not_robustly_stable_set_has_unbounded_worst_case_gain():
+    """With h = 4 the parameter box reaches a = -3: delta = -(1 + 2) / 4 = -0.75 destabilizes (inside the set)."""
+    a0, h, k = 1.0, 4.0, 2.0
+    gp, K = _real_parameter_loop(a0, h, k)
+    v = verify_controller(gp, K, **GRID)
+    w = worst_case_analysis(closed_loop(gp, K), gp.structure, gp.performance_blocks, v)
+    assert w.margin_upper == pytest.approx((a0 + k) / h, rel=1e-5) and w.margin_upper < 1
+    assert np.isinf(w.gain_lower) and np.isinf(w.gain_upper)
+    assert "unbounded" in summary_line(w)

@@ -503,7 +503,7 @@ def worst_case_analysis(
         return WorstCaseResult(**result, notes=tuple(notes))
     nominal = float(np.max(np.linalg.svd(np.moveaxis(H[np.ix_(rows_p, cols_p)], -1, 0), compute_uv=False)[:, 0]))
     result["nominal_gain"] = nominal
-    if mu_lo >= 1.0:
+    if mu_lo >= 1.0 or margin_upper <= 1.0:
         notes.append("a destabilizing perturbation lies inside the modelled set: the worst-case gain is unbounded")
         return WorstCaseResult(**result, gain_lower=np.inf, gain_upper=np.inf, notes=tuple(notes))
     aug = BlockStructure.of(list(unc_struct.blocks) + [Block("performance", "complex_full", len(cols_p), len(rows_p))])
