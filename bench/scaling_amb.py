@@ -35,7 +35,7 @@ def main() -> None:
         return hinf_synthesis(P, gp.n_y, gp.n_u, gamma, gamma_margin=margin, gamma_tolerance=tol, check=check)
 
     def gamma_of(P):
-        return k_step(P, margin=0.0, tol=1e-2).gamma_optimal
+        return k_step(P, margin=0.0, tol=5e-2).gamma_optimal  # as pipeline/methods.py
 
     t0, c0 = time.perf_counter(), time.process_time()
     h = k_step(gp.system, check=True)

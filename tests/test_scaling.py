@@ -118,7 +118,7 @@ def amb():
         return hinf_synthesis(P, gp.n_y, gp.n_u, gamma, gamma_margin=margin, gamma_tolerance=tol, check=False)
 
     def gamma_of(P):
-        return k_step(P, margin=0.0, tol=1e-2).gamma_optimal
+        return k_step(P, margin=0.0, tol=5e-2).gamma_optimal  # as pipeline/methods.py
 
     return gp, k_step, gamma_of
 

@@ -363,7 +363,7 @@ def choose_channel_scaling(
     force : bool
         Search even when the channels are not badly scaled (``scale_channels: auto``).
     max_evaluations : int, optional
-        Bound on ``gamma_of`` calls (default ``30 (n_blocks - 1) + 30``).
+        Bound on ``gamma_of`` calls (default ``20 (n_blocks - 1) + 20``).
 
     Returns
     -------
@@ -411,7 +411,9 @@ def choose_channel_scaling(
         tried.append((d, value))
         return float(np.log(value)) if np.isfinite(value) and value > 0 else 1e3
 
-    budget = int(max_evaluations or 30 * (nb - 1) + 30)
+    # each evaluation is a bisection (about 9 SB10FD calls at 5 % on the ball); 20 per free d was as good as
+    # 30 on the ball (first gamma 1.688 against 1.685) at 60 % of the calls
+    budget = int(max_evaluations or 20 * (nb - 1) + 20)
     starts = [centre, np.clip(np.zeros(nb - 1), centre - box, centre + box)]
     x0 = min(starts, key=cost)  # the minimax start or the identity, whichever is better
     simplex = np.vstack([x0] + [x0 + 2.0 * e for e in np.eye(nb - 1)])
