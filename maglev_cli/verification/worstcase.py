@@ -69,6 +69,26 @@ def _indices(structure: BlockStructure, keep: Sequence[int]) -> tuple[np.ndarray
 # ----------------------------------------------------------------------------- realizing a perturbation
 
 
+def _ill_posed(S: np.ndarray) -> bool:
+    """Whether ``I - Delta D`` is singular, judged after row and column equilibration.
+
+    The uncertainty channels of a plant in SI units differ by orders of magnitude (the AMB's ks channel
+    against its current channel: 1e6), so the plain condition number of a perfectly regular ``S`` can pass
+    1e12; the equilibrated one cannot unless S is nearly singular.
+    """
+    if not S.size:
+        return False
+    A = np.abs(S)
+    r = A.max(axis=1)
+    if np.any(r == 0) or not np.all(np.isfinite(S)):
+        return True
+    Sr = S / r[:, None]
+    c = np.abs(Sr).max(axis=0)
+    if np.any(c == 0):
+        return True
+    return bool(np.linalg.cond(Sr / c[None, :]) > 1e12)
+
+
 def _allpass(delta: complex, omega: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """SISO ``H`` with ``H(j omega) = delta`` and ``|H(j w)| = |delta|`` for all w (at most one state).
 
@@ -202,7 +222,7 @@ def close_perturbation(M: ct.StateSpace, rows_u: np.ndarray, cols_u: np.ndarray,
     Duu, Dup = D[np.ix_(rows_u, cols_u)], D[np.ix_(rows_u, cols_p)]
     Dpu, Dpp = D[np.ix_(rows_p, cols_u)], D[np.ix_(rows_p, cols_p)]
     S = np.eye(len(cols_u)) - Dd @ Duu
-    if np.linalg.cond(S) > 1e12:
+    if _ill_posed(S):
         raise AnalysisError("the perturbed loop is not well posed (I - Delta D singular)")
     n, nd = A.shape[0], Ad.shape[0]
     # w_u = R (Dd Cu x + Cd xd + Dd Dup w_p), R = S^-1
@@ -272,7 +292,7 @@ def _stable_with(M: ct.StateSpace, rows_u, cols_u, delta: np.ndarray) -> tuple[b
     """Whether the loop closed with the constant real ``delta`` is stable (ill-posed: not), and its poles."""
     A, B, C, D = abcd(M)
     S = np.eye(len(cols_u)) - delta @ D[np.ix_(rows_u, cols_u)]
-    if np.linalg.cond(S) > 1e12:
+    if _ill_posed(S):
         return False, np.zeros(0)
     Acl = A + B[:, cols_u] @ np.linalg.solve(S, delta @ C[rows_u])
     eig = np.linalg.eigvals(Acl) if Acl.size else np.zeros(0)
@@ -386,7 +406,7 @@ def _point_gain(M0: np.ndarray, rows_u, cols_u, rows_p, cols_p, delta: np.ndarra
     Muu, Mup = M0[np.ix_(rows_u, cols_u)], M0[np.ix_(rows_u, cols_p)]
     Mpu, Mpp = M0[np.ix_(rows_p, cols_u)], M0[np.ix_(rows_p, cols_p)]
     S = np.eye(len(cols_u)) - delta @ Muu
-    if np.linalg.cond(S) > 1e12:
+    if _ill_posed(S):
         return np.inf
     return float(np.linalg.norm(Mpp + Mpu @ np.linalg.solve(S, delta @ Mup), 2))
 
