@@ -51,6 +51,9 @@ GAIN_TOLERANCE = 0.005
 #: Tolerance of the scaling optimization in the bisection's tests: only "below 1 or not" is needed there, and
 #: any scaling gives a valid bound, so the descent may stop early (ball K_hat: 0.82 -> 0.58 s CPU against 1e-6).
 TEST_TOLERANCE = 1e-4
+#: A discrete pole counts as stable below this radius: a slow weight pole (loop shaping's -1e-4 rad/s at 100 us
+#: sits at 1 - 1e-8) is stable, and 1e-12 is still far above the eigenvalues' rounding (1e-15).
+DISCRETE_STABLE = 1.0 - 1e-12
 #: Real blocks up to this many get every corner of the parameter box tried as a worst-case candidate.
 MAX_CORNER_BLOCKS = 6
 #: Frequencies (the worst of the grid) at which lower-bound perturbations are tried.
@@ -297,7 +300,7 @@ def _stable_with(M: ct.StateSpace, rows_u, cols_u, delta: np.ndarray) -> tuple[b
     Acl = A + B[:, cols_u] @ np.linalg.solve(S, delta @ C[rows_u])
     eig = np.linalg.eigvals(Acl) if Acl.size else np.zeros(0)
     if sample_time(M) is not None:
-        return bool(np.all(np.abs(eig) < 1 - 1e-9)), eig
+        return bool(np.all(np.abs(eig) < DISCRETE_STABLE)), eig
     return bool(np.all(eig.real < -1e-9)), eig
 
 
@@ -566,7 +569,7 @@ def worst_case_analysis(
             except MaglevError:
                 continue
             eig = np.linalg.eigvals(np.asarray(cl.A)) if cl.nstates else np.zeros(0)
-            stable = bool(np.all(np.abs(eig) < 1 - 1e-9)) if dt is not None else bool(np.all(eig.real < -1e-9))
+            stable = bool(np.all(np.abs(eig) < DISCRETE_STABLE)) if dt is not None else bool(np.all(eig.real < -1e-9))
             if not stable:
                 notes.append(f"a perturbation from the set at {w0:.4g} rad/s destabilizes the loop on its own "
                              "(the grid missed a robust-stability peak)")
