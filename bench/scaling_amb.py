@@ -34,8 +34,8 @@ def main() -> None:
     def k_step(P, gamma="optimal", margin=0.01, tol=1e-4, check=False):
         return hinf_synthesis(P, gp.n_y, gp.n_u, gamma, gamma_margin=margin, gamma_tolerance=tol, check=check)
 
-    def gamma_of(P):
-        return k_step(P, margin=0.0, tol=5e-2).gamma_optimal  # as pipeline/methods.py
+    def gamma_of(P, tol=2e-2):  # 2 %: as pipeline/methods.py; the hand reference below at 1 %
+        return k_step(P, margin=0.0, tol=tol).gamma_optimal
 
     t0, c0 = time.perf_counter(), time.process_time()
     h = k_step(gp.system, check=True)
@@ -53,7 +53,7 @@ def main() -> None:
     def hand(x):
         n[0] += 1
         try:
-            return float(np.log(gamma_of(constant_scaled(gp.system, st, np.exp(x), gp.n_y, gp.n_u))))
+            return float(np.log(gamma_of(constant_scaled(gp.system, st, np.exp(x), gp.n_y, gp.n_u), tol=1e-2)))
         except MaglevError:
             return 50.0
 

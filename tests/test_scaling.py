@@ -117,8 +117,8 @@ def amb():
     def k_step(P, gamma="optimal", margin=0.01, tol=1e-4):
         return hinf_synthesis(P, gp.n_y, gp.n_u, gamma, gamma_margin=margin, gamma_tolerance=tol, check=False)
 
-    def gamma_of(P):
-        return k_step(P, margin=0.0, tol=5e-2).gamma_optimal  # as pipeline/methods.py
+    def gamma_of(P, tol=2e-2):  # 2 %: as pipeline/methods.py; the hand reference at 1 %
+        return k_step(P, margin=0.0, tol=tol).gamma_optimal
 
     return gp, k_step, gamma_of
 
@@ -162,7 +162,7 @@ def test_auto_channel_scaling_within_10_percent_of_the_best_hand_scaling(amb):
 
     def hand(x):
         try:
-            return np.log(gamma_of(constant_scaled(gp.system, st, np.exp(x), gp.n_y, gp.n_u)))
+            return np.log(gamma_of(constant_scaled(gp.system, st, np.exp(x), gp.n_y, gp.n_u), tol=1e-2))
         except Exception:
             return 50.0
 

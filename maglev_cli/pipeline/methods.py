@@ -111,7 +111,7 @@ def _hinf_riccati(inp: MethodInputs) -> DesignResult:
     h, scaling_attrs, scaling_messages = hinf_channel_scaling(
         gp.system, gp.structure, gp.n_y, gp.n_u, h, design.scale_channels,
         k_step=lambda P: k_step(P, check=False),
-        gamma_of=lambda P: k_step(P, check=False, gamma="optimal", margin=0.0, tol=5e-2).gamma_optimal,
+        gamma_of=lambda P: k_step(P, check=False, gamma="optimal", margin=0.0, tol=2e-2).gamma_optimal,
         names=[b.name for b in gp.structure.blocks] if gp.structure is not None else None,
     )
     for m in scaling_messages:

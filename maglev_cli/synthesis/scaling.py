@@ -411,7 +411,7 @@ def choose_channel_scaling(
         tried.append((d, value))
         return float(np.log(value)) if np.isfinite(value) and value > 0 else 1e3
 
-    # each evaluation is a bisection (about 9 SB10FD calls at 5 % on the ball); 20 per free d was as good as
+    # each evaluation is a bisection (about 9 SB10FD calls at 2-5 % on the ball); 20 per free d was as good as
     # 30 on the ball (first gamma 1.688 against 1.685) at 60 % of the calls
     budget = int(max_evaluations or 20 * (nb - 1) + 20)
     starts = [centre, np.clip(np.zeros(nb - 1), centre - box, centre + box)]

@@ -262,7 +262,7 @@ def _first_k_step(gp: GeneralizedPlant, design: DKIterationDesign, k_step, n_blo
     h0 = k_step(gp.system, design.first_gamma)
     if init is None or n_blocks < 2:
         return h0
-    gamma_of = _next_gamma_cost(gp, design, tolerance=5e-2)  # the search ranks d; the K step is at full tolerance
+    gamma_of = _next_gamma_cost(gp, design, tolerance=2e-2)  # the search ranks d; the K step is at full tolerance
     sc = choose_channel_scaling(
         gp.system, gp.structure, gp.n_y, gp.n_u, lambda P: k_step(P, design.first_gamma, check=False),
         lambda P: gamma_of(systems=None, plant=P), first=h0,
