@@ -319,6 +319,9 @@ def _riccati_conditions(P: ct.StateSpace, n_y: int, n_u: int, gamma: float, lowe
     return _Feasibility(True, ratio, axis=min(axis_x, axis_y))
 
 
+_EXIST_GUARD = 0.25
+
+
 def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
     """Smallest gamma meeting the Riccati conditions, to ``tolerance`` relative: (gamma_opt, steps, why).
 
@@ -403,7 +406,10 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
             if fa != fb and ga != gb:
                 root = gb - fb * (gb - ga) / (fb - fa)
                 t = math.log(root) if root > 0 else t_lo
-            guard = max(tolerance / 3.0, 0.02 * w)
+            # Where existence limits the optimum the axis-distance secant predicts low (axis^2 is convex in
+            # gamma far from gamma_X) and keeps predicting the same from the same feasible pair: a wider lower
+            # guard there.
+            guard = max(tolerance / 3.0, (_EXIST_GUARD if lo_kind == "exist" else 0.02) * w)
             t = min(max(t, t_lo + guard), t_hi - guard) if 2 * guard < w else 0.5 * (t_lo + t_hi)
         evaluate(math.exp(t))
         stalls = stalls + 1 if math.log(hi / lo) > 0.6 * w else 0
