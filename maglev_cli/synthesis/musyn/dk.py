@@ -168,6 +168,10 @@ def dk_iteration(
         if design.scalings == "dg" and variant != CONSTANT:
             h, d_order, dscales = _dgk_k_step(gp, design, K_prev, v_prev, variant, attempt, note)
             label = "D-G-K" if h is not None else label
+            if h is not None and (base, tuple(d_order)) in orders_tried:  # the same fit as a try before
+                note(f"try {attempt}: {_variant_name(variant)} chose D orders {list(d_order[:-1])} again; next variant")
+                attempt -= 1
+                continue
         if h is None and variant != CONSTANT:
             try:
                 P_k, d_order, dscales = d_step(v_prev, variant, K_prev, attempt)
@@ -200,7 +204,7 @@ def dk_iteration(
             except MaglevError as exc2:
                 note(f"try {attempt}: the K step with constant D failed too ({_whole(exc2)})")
                 continue
-        orders_tried.add((base, d_order))
+        orders_tried.add((base, tuple(d_order)))
         it = record(h, d_order, dscales, label, t0, extra)
         base_mu = iterations[base].mu_peak
         if design.target_mu and it.mu_peak <= design.target_mu:
