@@ -533,20 +533,13 @@ def hinf_synthesis(
     # allows the search's own tolerance (a level within it of the optimum is what the search promises).
     check_tol = max(gamma_tolerance, verify_tol)
     notes: tuple[str, ...] = ()
-    # D12 or D21 nearly rank deficient (relative to the unit-norm control columns / measurement rows of the
-    # scaled plant): R^-1 makes the Hamiltonians' data ~1/sigma^2 large and the Riccati test unreliable (at
-    # sigma = 1e-6 it claimed levels 1000x below the optimum); such problems go to the verified search.
-    _, _, Cs, Ds = abcd(sc.P)
-    n_zs, n_ws = Cs.shape[0] - n_y, Ds.shape[1] - n_u
-    sigma = min(np.linalg.svd(Ds[:n_zs, n_ws:], compute_uv=False).min(initial=np.inf),
-                np.linalg.svd(Ds[n_zs:, :n_ws], compute_uv=False).min(initial=np.inf))
-    if sigma < _NEARLY_SINGULAR:
-        gamma_opt, steps, failure = None, 0, f"D12 or D21 nearly rank deficient (sigma_min {sigma:.2g})"
-    else:
-        try:
-            gamma_opt, steps, _ = _optimal_gamma(sc.P, n_y, n_u, gamma_tolerance, max_bisection_steps)
-        except SynthesisError as exc:
-            gamma_opt, steps, failure = None, 0, str(exc)
+    # No a-priori test of D12 / D21 for near singularity: the beam's scaled D21 is 1.4e-7 and its Riccati
+    # search is right to 1e-5, while hinf_lmi's regularized reference problem with D12 = 1e-6 misleads it;
+    # the final controller's check tells them apart, and the verified search below takes over.
+    try:
+        gamma_opt, steps, _ = _optimal_gamma(sc.P, n_y, n_u, gamma_tolerance, max_bisection_steps)
+    except SynthesisError as exc:
+        gamma_opt, steps, failure = None, 0, str(exc)
     K = None
     if gamma_opt is not None:
         g = gamma_opt * (1.0 + gamma_margin)
@@ -571,11 +564,6 @@ def hinf_synthesis(
         notes = (f"{failure}; the verified bisection (a controller per candidate) gave gamma_opt = "
                  f"{gamma_opt:.6g}", *more)
     return HinfResult(K, g, gamma_opt, norm, worst, steps, time.perf_counter() - t0, notes)
-
-
-# Smallest singular value of the scaled D12 / D21 below which the Riccati test is not trusted (1e-4 works:
-# hinf_lmi's reference problem at eps = 1e-4 gives the same optimum both ways; 1e-6 does not).
-_NEARLY_SINGULAR = 1e-5
 
 
 def _verified_search(P, n_y: int, n_u: int, attempt, gamma_margin: float, gamma_tolerance: float, max_steps: int):
