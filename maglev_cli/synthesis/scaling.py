@@ -363,7 +363,7 @@ def choose_channel_scaling(
     force : bool
         Search even when the channels are not badly scaled (``scale_channels: auto``).
     max_evaluations : int, optional
-        Bound on ``gamma_of`` calls (default ``20 (n_blocks - 1) + 20``).
+        Bound on ``gamma_of`` calls (default ``15 (n_blocks - 1) + 15``).
 
     Returns
     -------
@@ -411,9 +411,9 @@ def choose_channel_scaling(
         tried.append((d, value))
         return float(np.log(value)) if np.isfinite(value) and value > 0 else 1e3
 
-    # each evaluation is a bisection (about 9 SB10FD calls at 2-5 % on the ball); 20 per free d was as good as
-    # 30 on the ball (first gamma 1.688 against 1.685) at 60 % of the calls
-    budget = int(max_evaluations or 20 * (nb - 1) + 20)
+    # each evaluation is a bisection (about 11 SB10FD calls at 2 % on the ball): on the ball 60 evaluations
+    # reach first gamma 1.71, 100 reach 1.69, 40 only 3.54; 15 per free d (75 on the ball) is the compromise
+    budget = int(max_evaluations or 15 * (nb - 1) + 15)
     starts = [centre, np.clip(np.zeros(nb - 1), centre - box, centre + box)]
     x0 = min(starts, key=cost)  # the minimax start or the identity, whichever is better
     simplex = np.vstack([x0] + [x0 + 2.0 * e for e in np.eye(nb - 1)])
