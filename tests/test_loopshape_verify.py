@@ -168,3 +168,24 @@ def test_amb_axis_loop_shaping_verified_discretized_and_worst_case():
     assert {"ks", "ki"} <= names  # the real blocks stated as their parameters
     assert w.destabilizing_residual < 1e-6 and w.destabilizing_pole_distance < 1e-4
     assert w.nominal_gain <= w.gain_lower <= w.gain_upper
+
+
+@pytest.mark.parametrize("name", ["sdf", "tdf"])
+def test_monte_carlo_closes_the_loop_shaping_controller_through_its_feedback_part(name):
+    """Sampled loops of a loop-shaping design: the controller enters as u = F y (sign and [r; y] columns
+    handled), so every sample is stable, as robust-stability mu below 1 (checked first) guarantees. With
+    the controller entered as designed (u = K (r - y): the wrong sign on this unstable plant, or the wrong
+    width for 2 DOF) the nominal loop itself would be unstable."""
+    from maglev_cli.pipeline.montecarlo import monte_carlo_stage
+
+    spec, plant, gp = _setup()
+    spec = parse_spec(SPEC.replace("MEAS", "-v") + "monte_carlo: {samples: 200, seed: 3, n_points: 100, "
+                      "n_frequencies: 50}\n")
+    result = run_design(spec, name, gp, plant)
+    rs = result.verification["full"].rs_upper
+    assert float(np.max(rs)) < 1.0
+    mc = monte_carlo_stage(spec, result, gp, plant=plant.system).studies["monte_carlo"]
+    assert mc["full_unstable_fraction"] == 0.0
+    # Without the feedback part (the controller as designed, u = K (r - y) with the wrong sign / size) the
+    # sampled loops would be a different system: the stage must not run it that way.
+    assert monte_carlo_stage(spec, result, gp) is result

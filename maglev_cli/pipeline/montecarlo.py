@@ -13,17 +13,18 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+import control as ct
 import numpy as np
 
-from maglev_cli.errors import ModelError, SpecError
+from maglev_cli.errors import MaglevError, ModelError, SpecError
 from maglev_cli.model.interconnect import GeneralizedPlant
 from maglev_cli.pipeline.runners import SerialRunner
 from maglev_cli.progress import Progress, quiet
 from maglev_cli.results import DesignResult
-from maglev_cli.spec import Spec
+from maglev_cli.spec import LOOP_SHAPING_METHODS, Spec
 from maglev_cli.systems import abcd, poles_of
 from maglev_cli.verification.montecarlo import STEP_METRICS, close_loops, evaluate_loops, sample_deltas
-from maglev_cli.verification.robustness import closed_loop
+from maglev_cli.verification.robustness import closed_loop, loop_shaping_controller
 
 GROUP = "monte_carlo"
 
@@ -88,7 +89,7 @@ def _t_final(spec: Spec, gp: GeneralizedPlant, K) -> float:
 
 
 def monte_carlo_stage(spec: Spec, design: DesignResult, gp: GeneralizedPlant | None, runner=None,
-                      progress: Progress = quiet) -> DesignResult:
+                      progress: Progress = quiet, plant: ct.StateSpace | None = None) -> DesignResult:
     """Run the spec's Monte Carlo for one design's controller levels and add the ``monte_carlo`` record.
 
     Parameters
@@ -103,6 +104,9 @@ def monte_carlo_stage(spec: Spec, design: DesignResult, gp: GeneralizedPlant | N
         Where the chunks run (default: this process).
     progress : callable
         Progress channel.
+    plant : control.StateSpace, optional
+        The plant a loop-shaping design was made on (its controller enters the generalized plant
+        through its feedback part, as for mu); needed for loop-shaping designs only.
 
     Returns
     -------
@@ -133,10 +137,18 @@ def monte_carlo_stage(spec: Spec, design: DesignResult, gp: GeneralizedPlant | N
                     "real_names": list(deltas.real_names) or None, "complex_names": list(deltas.complex_names) or None,
                     "omega_min": float(a.omega_min), "omega_max": float(a.omega_max)}
     controllers = {"full": design.controller, "reduced": design.reduced}
+    loop_shaping = design.method in LOOP_SHAPING_METHODS
+    if loop_shaping and plant is None:
+        return design
     for level in mc.controllers:
         K = controllers.get(level)
         if K is None:
             continue
+        if loop_shaping:  # u = K (r - y) or u = K [r; y]: the generalized plant's u = K_gp y_gp (feedback part)
+            try:
+                K = loop_shaping_controller(gp, plant, K, design.two_dof)
+            except MaglevError:
+                continue  # not verified by mu either: the design's messages say why
         t = np.linspace(0.0, _t_final(spec, gp, K), mc.n_points)
         record["t_final"] = float(t[-1])
         Kabcd = abcd(K)

@@ -157,7 +157,7 @@ def _design_outcome(spec: Spec, name: str, plant, gp_shared, progress: Progress,
         if gp is not gp_shared and gp is not None:  # stored with the design: mu can be recomputed from the file
             result = replace(result, generalized_plant=generalized_plant_record(spec, gp, name))
         if spec.monte_carlo is not None:  # sampled uncertainty, on the same runner as the sweeps
-            result = monte_carlo_stage(spec, result, gp, runner, progress)
+            result = monte_carlo_stage(spec, result, gp, runner, progress, plant.system)
         return "ok", result, time.perf_counter() - t0
     except SpecError as exc:
         return "spec_error", exc, time.perf_counter() - t0
