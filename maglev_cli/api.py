@@ -198,6 +198,9 @@ class DesignRecord:
         Every stored attribute of the design (gamma, mu_peak, ...).
     simulations : dict of str to tuple
         By case: ``(t, y, u)`` with ``y``, ``u`` shaped ``(len(t), channels)``.
+    worst_case : dict of str to WorstCaseResult
+        By level: robust stability margin, worst-case gain bounds and the perturbations
+        (``designs/<d>/worst_case``; empty where none is stored).
     """
 
     name: str
@@ -208,6 +211,7 @@ class DesignRecord:
     margins: dict
     attrs: dict
     simulations: dict = field(default_factory=dict)
+    worst_case: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -249,7 +253,8 @@ def _record(d) -> DesignRecord:
     controllers = {level: c.to_state_space() for level, c in d.controllers.items()}
     sims = {s.case: (s.t, s.y, s.u) for s in d.simulations}
     margins: dict[str, MarginsResult] = dict(d.margins)
-    return DesignRecord(d.name, d.kind, d.method, controllers, ver, margins, dict(d.attrs), sims)
+    return DesignRecord(d.name, d.kind, d.method, controllers, ver, margins, dict(d.attrs), sims,
+                        dict(getattr(d, "worst_case", {}) or {}))
 
 
 def open_result(path: str | Path) -> Result:

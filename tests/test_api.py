@@ -18,7 +18,7 @@ def test_readme_api_example_runs(monkeypatch, capsys):
     monkeypatch.chdir(ROOT)
     exec(compile(m.group(1), "README.md api-example", "exec"), {})
     out = capsys.readouterr().out
-    assert "states, mu peak" in out and "dk: mu peak" in out
+    assert "states, mu peak" in out and "dk: mu peak" in out and "% of the modelled uncertainty" in out
 
 
 def test_run_design_unknown_name_names_the_key():
