@@ -10,16 +10,23 @@ description: >
   Nominal H-infinity design (LMI, compared with Riccati) and robust designs by Theorem 2 for
   r = 0.005, 0.01, 0.03.
 
-  zeta. The paper designs with zeta = 1e-5. The nominal design uses it. The robust LMIs (Theorem 2) at
-  zeta = 1e-5 (and at 3e-4) are not solved to accuracy by Clarabel or SCS in double precision on this
-  machine: the certificate needs a skew multiplier G of size omega0 / r that cancels the filter's
-  rotation down to its damping zeta omega0, a relative precision the interior-point iterations lose
-  (measured: Clarabel "solver error" or a stalled gamma below the nominal optimum, SCS inaccurate; the
-  multiprecision SDPA-GMP did not finish one solve in 15 minutes). Those results are rejected, as
-  maglev rejects every inaccurate solve. The robust designs therefore solve the LMIs at zeta = 1e-3,
-  still far below the band: zeta omega0 = 0.13 rad/s against r omega0 = 0.63-3.8 rad/s. Each design is
-  then re-checked with the paper's zeta = 1e-5 (check_zeta: constant-delta grid and robust-performance
-  mixed mu at the design's gamma), and the drift simulation of Fig. 7 uses the undamped exosystem (24).
+  zeta. The paper designs with zeta = 1e-5. The nominal design uses it. The robust designs solve the
+  LMIs at zeta = 1e-3 (zeta omega0 = 0.13 rad/s, far below the band r omega0 = 0.63-3.8 rad/s) and are
+  re-checked with the paper's zeta = 1e-5 (check_zeta: constant-delta grid and robust-performance mixed
+  mu at the design's gamma); the drift simulation of Fig. 7 uses the undamped exosystem (24).
+  At zeta = 1e-5 the robust LMIs (Theorem 2) can now be solved directly (issue 17: set zeta: 1.0e-5 in
+  the filter below and drop check_zeta): each symmetric half's gamma minimization, which ends in a
+  Clarabel NumericalError with the default regularization, is retried with static_regularization_constant
+  1e-6, and the design level is raised until a design solve holds. Measured (this machine, that spec,
+  `maglev design`, 114 s of CPU, 305 s wall at load 6), gamma at zeta = 1e-5 beside zeta = 1e-3 (gamma_opt
+  in brackets): r0005 34.68 (-) vs 33.20 (32.87); r001 50.02 (-) vs 48.35 (47.41); r003 131.2 (-) vs
+  118.4 (117.23). "-": a half's regularized minimization ended well below the level its design solves
+  reached (r001: 24.5 against 50), so no gamma_opt is reported; r003 gave gamma_opt 117.5-117.9 and
+  gamma 123-129 in two other runs: at 1e-5 the result varies with where the solver stops. It is not the
+  default because the certificate holds (grid and
+  mixed-mu lower bound pass) but the mixed-mu upper bound at the resonance is loose at 1e-5 (r001 1.86,
+  r003 6.96 against lower bounds 0.93 and 0.89), so the robust-performance requirement reads "not met"
+  for r001 and r003; at 1e-3 every robust design meets it.
 
 plant:
   model: spindle_amb

@@ -134,14 +134,26 @@ def _solve(problem: cp.Problem, solver_options: Mapping[str, Mapping] | None, wh
             raise SynthesisError(f"unknown LMI solver {k!r}; use one of {', '.join(SOLVERS)}")
         opts[k.upper()].update(v)
     failures = []
-    for solver in solvers:
+    runs = [(solver, opts[solver]) for solver in solvers]
+    if "CLARABEL" in solvers and "static_regularization_constant" not in opts["CLARABEL"]:
+        # A second Clarabel run with a stronger static regularization of its KKT system after a solver error:
+        # at the spindle's zeta = 1e-5 the gamma minimization (each symmetric half) ends in NumericalError with
+        # the default 1e-8 and is optimal with 1e-6 (117.62 at r = 0.03, beside 117.22 at zeta = 1e-3). The
+        # point is re-checked like any other.
+        runs.insert(runs.index(("CLARABEL", opts["CLARABEL"])) + 1,
+                    ("CLARABEL", {**opts["CLARABEL"], "static_regularization_constant": 1e-6}))
+    clarabel_error = False
+    for solver, solver_opts in runs:
+        if solver_opts is not opts.get(solver) and not clarabel_error:
+            continue  # the regularized retry runs only after a solver error
         t0 = time.perf_counter()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # "may be inaccurate": we judge the status ourselves
-                problem.solve(solver=solver, **opts[solver])
+                problem.solve(solver=solver, **solver_opts)
         except (cp.SolverError, ValueError, ArithmeticError) as exc:
             failures.append(f"{solver}: solver error ({str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__})")
+            clarabel_error = clarabel_error or solver == "CLARABEL"
             continue
         elapsed = time.perf_counter() - t0
         status = problem.status
@@ -188,10 +200,11 @@ class _Design:
     matrices: tuple
     conditioning: float
     multiplier: dict
+    notes: tuple = ()
 
 
 def _design_solve(sp: ScaledPlant, blocks, multiplier, gamma_d: float, eps: float, solver_options, what: str,
-                  last: bool):
+                  last: bool, equality: bool = True):
     """The design solve at level ``gamma_d``: an interior point of the LMIs with gamma fixed.
 
     Two formulations of the same set: gamma fixed by an equality (a pure
@@ -222,6 +235,9 @@ def _design_solve(sp: ScaledPlant, blocks, multiplier, gamma_d: float, eps: floa
         What is solved, for messages.
     last : bool
         Whether a failure is final (raise) or the caller tries a higher level (return None).
+    equality : bool
+        Try the equality form first (the raised levels after a failure use the face form only: at the
+        spindle's zeta = 1e-5 the equality form failed at every level where the face form did).
 
     Returns
     -------
@@ -231,7 +247,7 @@ def _design_solve(sp: ScaledPlant, blocks, multiplier, gamma_d: float, eps: floa
         exceed ``gamma_d`` when ``gamma_d`` was below the optimum).
     """
     attempts = [("face", SOLVERS if last else ("CLARABEL",))] if multiplier is not None else [
-        ("equality", ("CLARABEL",)), ("face", ("CLARABEL",))] + ([("equality", ("SCS",))] if last else [])
+        ("equality", ("CLARABEL",))] * equality + [("face", ("CLARABEL",))] + ([("equality", ("SCS",))] if last else [])
     # SCS (first order, slow to reach 1e-8) only at the last level: a higher level for Clarabel is cheaper.
     failures = []
     for kind, solvers in attempts:
@@ -245,9 +261,7 @@ def _design_solve(sp: ScaledPlant, blocks, multiplier, gamma_d: float, eps: floa
             # Clarabel's "almost solved" point is kept when every LMI holds at it (re-evaluated here, with
             # the strictness margin); SCS is tried only after Clarabel failed outright or left an LMI violated.
             solver, elapsed = _solve(prob, solver_options, what, solvers=solvers, accept_inaccurate=True)
-            if not solver.endswith("(inaccurate)"):
-                return form, solver, elapsed, kind == "face"
-            worst = lmi_core.evaluate(form)
+            worst = lmi_core.evaluate(form)  # also after "optimal": a regularized solve may end just outside
             if all(v <= -0.5 * eps for v in worst.values()):
                 return form, solver, elapsed, kind == "face"
             failures.append(f"{kind} form: {solver} stopped short with an LMI violated "
@@ -296,15 +310,35 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
     # Design solve at (1 + margin) gamma_opt; when the minimization was inaccurate its gamma may sit slightly
     # outside the feasible set, and near the boundary the design solve itself can fail numerically (the
     # spindle's r = 0.01 odd half at zeta = 1e-3: Clarabel "solver error" at 1.01 gamma_opt, optimal in 20
-    # iterations at 1.03), so the level is raised (margin x2, x3, x10) before giving up; the certified gamma
-    # is the level that succeeded.
-    tries = [gamma_margin, 2.0 * gamma_margin, 3.0 * gamma_margin, 10.0 * gamma_margin]
-    for i, m in enumerate(tries):
-        gamma_d = gamma_opt * (1.0 + m)
+    # iterations at 1.03; at zeta = 1e-5, where the minimization's value is a few per cent low, r = 0.03 needed
+    # 1.10 of it), so the level is raised (margin x2, x3, x5, x10) before giving up; the certified gamma is the
+    # level that succeeded.
+    # Beyond those, levels 1.2 to 3 times the minimization's value: at the spindle's zeta = 1e-5 with r = 0.005 and
+    # 0.01 the (regularized) minimization ends at half the level the design solves reach; the first level that
+    # succeeds there is then lowered by bisection (3 design solves), and gamma_opt is not reported (NaN: the
+    # minimization's value is no optimum, and the failing levels prove nothing).
+    factors = [1.0 + gamma_margin * k for k in (1.0, 2.0, 3.0, 5.0, 10.0)] + [1.2, 1.5, 2.0, 3.0]
+    undershot = False
+    for i, fac in enumerate(factors):
+        gamma_d = gamma_opt * fac
         form, solver, t2, on_face = _design_solve(sp, blocks, multiplier, gamma_d, eps, solver_options,
                                                   f"{what} (design solve at gamma = {gamma_d:.6g})",
-                                                  last=i == len(tries) - 1)
+                                                  last=i == len(factors) - 1, equality=i == 0)
         if form is not None:
+            if fac > factors[4]:
+                undershot = True
+                lo, hi = factors[i - 1], fac
+                for _ in range(3):
+                    mid = 0.5 * (lo + hi)
+                    got = _design_solve(sp, blocks, multiplier, gamma_opt * mid, eps, solver_options,
+                                        f"{what} (design solve at gamma = {gamma_opt * mid:.6g})", last=False,
+                                        equality=False)
+                    if got[0] is not None:
+                        form, solver, t2b, on_face = got
+                        t2 += t2b
+                        hi, gamma_d = mid, gamma_opt * mid
+                    else:
+                        lo = mid
             break
     if on_face and float(form.gamma.value) > gamma_d * (1.0 + 0.5 * gamma_margin):
         # "min gamma s.t. gamma >= gamma_d" ended above gamma_d: the (inaccurate) minimization undershot and this
@@ -338,7 +372,13 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
         D, G = lmi_core.multiplier_values(form, blocks)
         S = np.diag(sp.pq_scale)  # back to the unscaled (normalized) uncertainty channels
         multiplier = {"D": S @ D @ S, "G": S @ G @ S}
-    return _Design(values, omega, gamma_opt, gamma_d, solver, (t1, t2, t3), worst, tuple(mats), cond, multiplier)
+    notes: tuple[str, ...] = ()
+    if undershot:
+        notes = (f"{what}: the gamma minimization ended at {gamma_opt:.6g}, the first design solves succeeded only "
+                 f"at {gamma_d / gamma_opt:.3g} times that; gamma_opt not reported",)
+        gamma_opt = float("nan")
+    return _Design(values, omega, gamma_opt, gamma_d, solver, (t1, t2, t3), worst, tuple(mats), cond, multiplier,
+                   notes)
 
 
 # ----------------------------------------------------------------------------- nominal
@@ -425,7 +465,7 @@ def _design(plant: ct.StateSpace, n_p: int, n_y: int, n_u: int, blocks, **kw) ->
     if split is None:
         sp = prepare(plant, n_p, n_y, n_u, blocks=blocks)
         d = _synthesize(sp, blocks=blocks, **kw)
-        return sp.controller(*d.matrices), d, list(sp.notes)
+        return sp.controller(*d.matrices), d, list(sp.notes) + list(d.notes)
     halves, controllers, notes = [], [], []
     for name, half, (hp, hy, hu) in zip(("even", "odd"), split.halves, split.sizes):
         hblocks = ((hp, "real_scalar"),) if n_p else None
@@ -433,7 +473,7 @@ def _design(plant: ct.StateSpace, n_p: int, n_y: int, n_u: int, blocks, **kw) ->
         d = _synthesize(sp, blocks=hblocks, **{**kw, "what": f"{kw['what']}, {name} half"})
         halves.append(d)
         controllers.append(sp.controller(*d.matrices))
-        notes.extend(f"{name} half: {note}" for note in sp.notes)
+        notes.extend(f"{name} half: {note}" for note in sp.notes + d.notes)
     e, o = halves
     notes.append(f"channel symmetry: solved as two problems of {split.halves[0].nstates} and "
                  f"{split.halves[1].nstates} states (gamma_opt {e.gamma_opt:.6g} and {o.gamma_opt:.6g})")
@@ -442,7 +482,8 @@ def _design(plant: ct.StateSpace, n_p: int, n_y: int, n_u: int, blocks, **kw) ->
         multiplier = {k: split.multiplier(e.multiplier[k], o.multiplier[k]) for k in e.multiplier}
     worst = {k: max(e.worst[k], o.worst[k]) for k in e.worst}
     solver = e.solver if e.solver == o.solver else f"{e.solver} / {o.solver}"
-    joined = _Design({}, np.zeros((0, 0)), max(e.gamma_opt, o.gamma_opt), max(e.gamma, o.gamma), solver,
+    gamma_opt = max(e.gamma_opt, o.gamma_opt) if np.isfinite(e.gamma_opt + o.gamma_opt) else float("nan")
+    joined = _Design({}, np.zeros((0, 0)), gamma_opt, max(e.gamma, o.gamma), solver,
                      tuple(a + b for a, b in zip(e.times, o.times)), worst, (), max(e.conditioning, o.conditioning),
                      multiplier)
     return split.controller(*controllers), joined, notes
