@@ -56,9 +56,10 @@ designs:
     # No hand-tuned initial_d: the channels mix metres, volts and amperes, and with D = I the first
     # H-infinity problem is dominated by the gain from w_perf (m) to z_coil (V) (gamma 9e4, mu 1392).
     # initial_d: auto (the default, synthesis/scaling.py) detects it and scales the first K step by the
-    # constant D minimizing its optimal gamma: gamma 1.69, and mixed mu 0.761 at the second iteration
-    # (with the published controller's D at its mu peak, the former hand-tuned [2.4e-4, 5.1e-3, 1.1e-2,
-    # 4.9e-6]: gamma 2.7 and 0.792), below the published controller's 0.918.
+    # constant D minimizing its optimal gamma: gamma 1.69, and mixed mu 0.72-0.76 at the second iteration
+    # (the search's d varies a little with its tolerance and budget; with the published controller's D at
+    # its mu peak, the former hand-tuned [2.4e-4, 5.1e-3, 1.1e-2, 4.9e-6]: gamma 2.7 and 0.792), below the
+    # published controller's 0.918.
     gamma_margin: 0.01
     reduce: {method: hankel_norm, order: 13}   # the paper: 30 -> 13 states by Hankel-norm approximation
     discretize: {dt: 95.0e-6}  # section 6: 95 us
