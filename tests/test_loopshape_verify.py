@@ -189,3 +189,26 @@ def test_monte_carlo_closes_the_loop_shaping_controller_through_its_feedback_par
     # Without the feedback part (the controller as designed, u = K (r - y) with the wrong sign / size) the
     # sampled loops would be a different system: the stage must not run it that way.
     assert monte_carlo_stage(spec, result, gp) is result
+
+
+def test_maglev_analyze_reverifies_loop_shaping_controllers(tmp_path: Path):
+    """`maglev analyze RESULT.h5` re-verifies loop-shaping controllers through their feedback part: the same
+    mu peaks as the pipeline stored (1 and 2 DOF, every level)."""
+    from maglev_cli.pipeline.analyze import analyze_source
+
+    spec, plant, gp = _setup()
+    spec_text = SPEC.replace("MEAS", "-v")
+    designs = tuple(run_design(spec, name, gp, plant) for name in ("sdf", "tdf"))
+    run = RunResult(spec.name, spec_text, plant.system, plant.input_names, plant.output_names, designs=designs)
+    path = artifacts.write_run(tmp_path / "r.h5", run)
+    lines: list[str] = []
+    rows, _ = analyze_source(path, None, lines.append)
+    assert not any("skipped" in line for line in lines), lines
+    again = {row["name"]: row for row in rows}
+    checked = 0
+    for d in designs:
+        for level, v in d.verification.items():
+            row = again[f"{d.name}/{level}"]
+            assert row["stable"] and row["mu_peak"] == pytest.approx(v.mu_peak, rel=1e-3), (d.name, level, row)
+            checked += 1
+    assert checked >= 5  # sdf: full, discrete; tdf: full, reduced, discrete

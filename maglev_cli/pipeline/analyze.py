@@ -10,8 +10,8 @@ import numpy as np
 
 from maglev_cli import artifacts
 from maglev_cli.artifacts import layout
-from maglev_cli.verification.robustness import verify_controller
-from maglev_cli.errors import SpecError
+from maglev_cli.verification.robustness import loop_shaping_controller, verify_controller
+from maglev_cli.errors import MaglevError, SpecError
 from maglev_cli.model.build import build_generalized_plant, build_plant
 from maglev_cli.pipeline.design import analyze_reference, grid_settings
 from maglev_cli.results import RunResult
@@ -92,14 +92,21 @@ def _analyze_result(path: Path, controller: str | None, progress) -> tuple[list[
         raise SpecError(
             "interconnection",
             f"{path}: its spec has no interconnection with an uncertainty structure, which mu analysis needs "
-            "(loop-shaping designs are checked by their recomputed closed-loop norm, stored with the design)",
+            "(without one, loop-shaping designs are checked by their recomputed closed-loop norm, stored with the design)",
         )
     controllers = {key: stored.to_state_space() for key, stored in result.controllers().items()}
-    skipped = [k for k in controllers if not layout.is_reference_key(k) and layout.split_key(k)[0] in spec.designs
-               and spec.designs[layout.split_key(k)[0]].method in LOOP_SHAPING_METHODS]
-    for k in skipped:
-        progress(f"[analyze] {k}: a loop-shaping controller; no mu analysis (no uncertainty structure for it)")
-        controllers.pop(k)
+    # Loop-shaping controllers (u = K (r - y), or K [r; y]) enter the generalized plant through their
+    # feedback part, as the pipeline verifies them (verification.robustness.loop_shaping_controller).
+    shaped = [k for k in controllers if not layout.is_reference_key(k) and layout.split_key(k)[0] in spec.designs
+              and spec.designs[layout.split_key(k)[0]].method in LOOP_SHAPING_METHODS]
+    for k in shaped:
+        method = spec.designs[layout.split_key(k)[0]].method
+        gp_k = build_generalized_plant(spec, plant, _design_with_overrides(k, spec))
+        try:
+            controllers[k] = loop_shaping_controller(gp_k, plant.system, controllers[k], method == "loop_shaping_2dof")
+        except MaglevError as exc:
+            progress(f"[analyze] {k}: a loop-shaping controller the generalized plant cannot take ({exc}); skipped")
+            controllers.pop(k)
     if controller is not None:
         if controller not in controllers:
             raise SpecError("--controller", f"no controller {controller!r} in {path}; it has {', '.join(controllers)}")
