@@ -71,7 +71,8 @@ def test_bad_input_names_key(mutate, key, words):
 @pytest.mark.slow
 def test_dk_design_below_one_and_below_published():
     """Issue 4: robust performance with mixed mu below 1; the published controller gets 0.918 under our reading."""
-    spec = _spec(lambda d: d["designs"]["dk"].update({"max_iterations": 2, "reduce": None, "discretize": None}))
+    # max_iterations counts D-K tries (a worse step is followed by other D-step variants): the spec's 4
+    spec = _spec(lambda d: d["designs"]["dk"].update({"max_iterations": 4, "reduce": None, "discretize": None}))
     spec = spec.model_copy(update={"nonlinear": None})
     gp = build_generalized_plant(spec, build_plant(spec))
     d = run_design(spec, "dk", gp, build_plant(spec))

@@ -433,7 +433,7 @@ def _central_controller(sc: _Scaled, n_y: int, n_u: int, gamma: float) -> ct.Sta
             *abcd(P),
         )
     except Exception as exc:  # slycot raises SlycotArithmeticError / ValueError with SLICOT's info text
-        return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return " ".join(str(exc).split()) or type(exc).__name__  # SLICOT's whole text, on one line
     if not all(np.all(np.isfinite(x)) for x in (Ak, Bk, Ck, Dk)):
         return "SB10FD returned non-finite controller matrices"
     return _unscale_controller(state_space(Ak, Bk, Ck, Dk), sc)
