@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from maglev_cli.mu.common import ASINH_G_MAX, LOG_D_MAX, TEMPERATURES, Layout, many_blocks, scale
-from maglev_cli.mu.descent import warm_started_descent
+from maglev_cli.mu.descent import bfgs_stages, warm_started_descent
 from maglev_cli.mu.shapes import (gshape_gradient, gshape_parts, mean_gshape, mean_log_diag, n_gshape, n_shape,
     shape_factors, shape_gradient)
 
@@ -365,6 +365,7 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
     p = warm_started_descent(fun, p0, free, _MIXED_TOL * tol, iters, stop_below=stop, temperatures=_MIXED_TEMPS)
     p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     lam = fun(np.arange(F), p, TEMPERATURES[-1])[2]  # exact lambda_max at the returned scalings
+    p, lam = neighbour_polish(fun, p, lam, c, upper_c, free, ga, _MIXED_TOL * tol, iters, stop_below=stop)
     p[:, ga] = np.sinh(np.clip(p[:, ga], -ASINH_G_MAX, ASINH_G_MAX))
     beta = c * np.sqrt(np.maximum(lam, 0.0))
     improved = beta < upper_c
@@ -377,3 +378,111 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
     g = np.where(improved[:, None] & (rl[:, None] == 0), gm, g)
     g = np.where(lay.is_real, g, 0.0)
     return x, g, upper, improved
+
+
+# Neighbour polish of the mixed bound (see neighbour_polish).  A frequency is flagged
+# when its bound exceeds the smaller of its grid neighbours' by more than
+# _POLISH_RTOL (relative); _POLISH_SWEEPS rounds over the grid, alternating forward
+# and backward, each handling all flagged frequencies at once.
+_POLISH_RTOL = 1e-2
+_POLISH_SWEEPS = 4
+_POLISH_TEMPS = TEMPERATURES[2:]
+
+
+def neighbour_polish(fun, p, lam, c, upper_c, free, ga, tol, max_iter, stop_below=-np.inf,
+                     rtol=_POLISH_RTOL, sweeps=_POLISH_SWEEPS):
+    """Polish upward outliers of the mixed bound along the grid with the neighbours' scalings.
+
+    The mixed descent is not convex in its parameters and stops after a bounded
+    number of steps, so at isolated frequencies it can stop well above the value it
+    reaches next door (loose, not wrong: "spikes").  At every frequency whose bound
+    ``b_i = min(c_i sqrt(lambda_i), upper_c_i)`` exceeds ``(1 + rtol)`` times the
+    smaller of its neighbours', the exact ``lambda_max`` is evaluated at the left and
+    right neighbours' scalings, and where one of them is lower the descent restarts
+    from it (low temperatures only); each frequency keeps the smallest exact value
+    seen, so the bound never rises.
+
+    Validity: for any ``X = T^H T > 0`` with the block structure and any ``G`` with
+    the structure of the real blocks (``g_j I`` on a real scalar, Hermitian on a
+    repeated real block), ``lambda = lambda_max(H)`` of
+    ``H = M'^H M' + j (G M' - M'^H G^H)``, ``M' = T_z M_n T_w^-1``, makes the
+    Fan-Tits-Doyle inequality ``M_n^H X M_n + j (G_l M_n - M_n^H G_l^H) <= lambda X``
+    hold with ``G_l = T_w^H G T_z`` (multiply ``H <= lambda I`` by ``T_w^H`` and ``T_w``),
+    so ``mu(M_n) <= sqrt(lambda)`` whatever ``(T, G)`` are: a neighbour's scalings give
+    a valid bound here.  The rows are normalized, ``M_n = M / c``, so a neighbour
+    k's G is carried over as ``G c_k / c_i`` (the inequality is homogeneous: the
+    same unnormalized G); D does not depend on the normalization.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(idx, p, t) -> (f_smooth, grad, exact)`` of the mixed descent on rows
+        ``idx``; ``exact`` is ``lambda_max`` of the row's normalized matrix.
+    p : ndarray, shape (F, m)
+        The descent's parameters per row, G columns (``ga``) in asinh form.
+    lam : ndarray, shape (F,)
+        Exact ``lambda_max`` at ``p``.
+    c : ndarray, shape (F,)
+        Normalization of each row (the bound is ``c sqrt(max(lambda, 0))``).
+    upper_c : ndarray, shape (F,)
+        The complex bound per row (the bound is at most this).
+    free : ndarray of bool, shape (m,)
+        Optimized columns of ``p``.
+    ga : ndarray of int
+        Columns of ``p`` holding G parameters as ``asinh(G)``.
+    tol : float
+        Stopping tolerance of the restarted descent.
+    max_iter : int
+        Iteration bound per temperature stage of the restarted descent.
+    stop_below : float or ndarray, shape (F,)
+        Per row, ``lambda`` below which the bound is decided (the restart stops).
+    rtol : float
+        Relative excess over the smaller neighbour that flags a frequency.
+    sweeps : int
+        Rounds over the grid.
+
+    Returns
+    -------
+    p : ndarray, shape (F, m)
+        Parameters, changed only where the exact value went down.
+    lam : ndarray, shape (F,)
+        Exact ``lambda_max`` at the returned ``p``, never above the input's.
+    """
+    F = p.shape[0]
+    if F < 3:
+        return p, lam
+    p, lam = p.copy(), lam.copy()
+    stop_below = np.broadcast_to(np.asarray(stop_below, dtype=float), (F,))
+    for sweep in range(sweeps):
+        b = np.minimum(c * np.sqrt(np.maximum(lam, 0.0)), upper_c)
+        nbr = np.minimum(np.r_[np.inf, b[:-1]], np.r_[b[1:], np.inf])
+        flag = np.flatnonzero((b > (1.0 + rtol) * nbr) & (lam >= stop_below))
+        if flag.size == 0:
+            break
+        # alternate the order in which the neighbours are tried (forward, then backward)
+        sides = (-1, 1) if sweep % 2 == 0 else (1, -1)
+        best_p, best = p[flag].copy(), lam[flag].copy()
+        for side in sides:
+            k = flag + side
+            ok = (k >= 0) & (k < F)
+            rows, k = flag[ok], k[ok]
+            cand = p[k].copy()
+            cand[:, ga] = np.arcsinh(np.sinh(np.clip(cand[:, ga], -ASINH_G_MAX, ASINH_G_MAX))
+                                     * (c[k] / c[rows])[:, None])
+            e = fun(rows, cand, _POLISH_TEMPS[-1])[2]
+            sel = np.flatnonzero(ok)
+            better = e < best[sel]
+            best[sel[better]], best_p[sel[better]] = e[better], cand[better]
+        moved = np.flatnonzero(best < lam[flag])
+        if moved.size == 0:
+            break
+        rows = flag[moved]
+        # restart the descent from the neighbour's point; it keeps the best exact value seen,
+        # which is at most the start's
+        q, e = bfgs_stages(lambda idx, pp, t, rows=rows: fun(rows[idx], pp, t), best_p[moved], free, tol,
+                           max_iter, 2.0, temperatures=_POLISH_TEMPS, stop_below=stop_below[rows])
+        e = np.minimum(e, best[moved])
+        q = np.where((e < best[moved])[:, None], q, best_p[moved])
+        keep = e < lam[rows]
+        p[rows[keep]], lam[rows[keep]] = q[keep], e[keep]
+    return p, lam
