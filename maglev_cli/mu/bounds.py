@@ -9,7 +9,9 @@ is done in
 
 - :mod:`.mu_upper`: complex D-scaled bound (Doyle 1982) and the mixed D,G bound
   (Fan, Tits and Doyle 1991, IEEE TAC 36(1)), minimized by the batched
-  quasi-Newton descent of :mod:`.mu_descent`;
+  quasi-Newton descent of :mod:`.mu_descent`, then a neighbour polish of the
+  mixed bound (a frequency more than 1 % above the smaller of its grid
+  neighbours restarts from their D, G scalings; the minimum is kept);
 - :mod:`.mu_lower`: the power iteration of Packard and Doyle (1993, "The complex
   structured singular value", Automatica 29(1), sec. 9), with every bound
   certified by the structured ``Delta`` it returns;
