@@ -11,7 +11,10 @@
   some ``X = diag(d_j^2 I) > 0`` and real ``G`` nonzero only on the real blocks.
   We minimize its largest generalized eigenvalue over ``(log d, asinh g)`` the
   same way, starting from the complex optimum; the bound is the exact eigenvalue
-  at the returned scalings, and never more than the complex bound.
+  at the returned scalings, and never more than the complex bound.  A neighbour
+  polish (:func:`neighbour_polish`) then re-tries frequencies that stand out above
+  their grid neighbours from the neighbours' scalings (the isolated spikes of the
+  ball's robust-stability curve, 0.15 to 0.4 between neighbours at 0.15).
 
 Why our own code: the usual route is one LMI per frequency (cvxpy), two to three
 orders of magnitude slower for dense grids; see :mod:`maglev_cli.mu`.
