@@ -18,7 +18,7 @@ from maglev_cli.pipeline.montecarlo import _channels, monte_carlo_stage
 from maglev_cli.pipeline.run import run_spec, write_run_files
 from maglev_cli.pipeline.runners import LocalPoolRunner
 from maglev_cli.spec import parse_spec
-from maglev_cli.systems import abcd, lower_lft, poles_of, upper_lft
+from maglev_cli.systems import abcd, frequency_response, lower_lft, poles_of, upper_lft
 from maglev_cli.verification.montecarlo import close_loops, evaluate_loops, sample_deltas
 
 SMALL = Path(__file__).parent / "data" / "beam_small.yaml"
@@ -72,8 +72,20 @@ def test_sampled_loops_match_an_independent_lft(small_mc):
         # The all-pass adds n_d fast poles near -a; the others are the constant-Delta loop's.
         slow = np.sort_complex(got[np.abs(got) < 1e8])
         assert slow.size == got.size - n_d == ref.size
-        # The corner a >= 1e9 rad/s moves the slow poles (up to 1e4 rad/s) by O(|lambda| / a) relative.
-        np.testing.assert_allclose(slow, ref, rtol=1e-4, atol=1e-6)
+        # The corner a >= 1e9 rad/s moves a simple slow pole by O(|lambda| / a) relative, but a cluster of m
+        # nearly coincident poles (the D-K controller has one near -30..-38 rad/s) by O((|lambda| / a)^(1/m)):
+        # the poles are compared loosely, the transfer function (well conditioned away from the axis) tightly.
+        np.testing.assert_allclose(slow, ref, rtol=1e-2, atol=1e-6)
+        omega = np.logspace(-2, 4, 60)
+        n_z = loops.n_z_perf
+        s = 1j * omega[:, None, None]
+        eye = np.eye(loops.A.shape[1])
+        got_f = (loops.C[k][:n_z] @ np.linalg.solve(s * eye - loops.A[k], np.broadcast_to(loops.B[k], (omega.size,)
+                 + loops.B[k].shape)) + loops.D[k][:n_z])
+        ref_f = np.moveaxis(frequency_response(closed, omega), -1, 0)
+        assert got_f.shape == ref_f.shape
+        scale = np.abs(ref_f).max()
+        np.testing.assert_allclose(got_f, ref_f, rtol=1e-4, atol=1e-6 * scale)
 
 
 def test_same_samples_whatever_the_chunks_and_runner(small_mc):
