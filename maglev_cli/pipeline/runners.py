@@ -12,10 +12,21 @@ once more; if that fails too it is reported as failed (:class:`RunOutcome`
 with ``ok`` False) while the other runs finish. An exception raised by the
 function itself is not retried (it would fail the same way). Progress lines
 count runs done / running / queued / failed.
+
+Dask workers started by a nanny (``dask worker``, ``LocalCluster``) run with
+``MALLOC_TRIM_THRESHOLD_=65536``, which switches off glibc's dynamic mmap
+threshold: every numpy array above 128 KiB is then mapped and unmapped anew,
+and the same pipeline run costs 1.7-2x the CPU it costs in a plain process
+(measured here: 0.59 s instead of 0.33 s per task of QR products on 200 x 200
+arrays; a Dask sweep of the stage ran 1.07x faster than serial on 2 workers).
+Each maglev task therefore sets the thresholds back in its worker process once
+(:func:`tune_worker_malloc`: mmap above 64 MiB, trim above 128 MiB, glibc's
+``mallopt``; nothing on other C libraries).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -182,6 +193,36 @@ class LocalPoolRunner:
         return [outcomes[i] for i in range(len(items))]
 
 
+_MALLOC_TUNED = False
+
+
+def tune_worker_malloc() -> bool:
+    """Restore large-array allocation speed in a Dask worker (glibc's mmap and trim thresholds), once per process.
+
+    Returns
+    -------
+    bool
+        True when the thresholds were set (glibc), False where ``mallopt`` is not available.
+    """
+    global _MALLOC_TUNED
+    if _MALLOC_TUNED:
+        return True
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3  # glibc malloc.h
+        ok = bool(libc.mallopt(m_mmap_threshold, 64 * 2**20)) and bool(libc.mallopt(m_trim_threshold, 128 * 2**20))
+    except (OSError, AttributeError):
+        ok = False
+    _MALLOC_TUNED = ok
+    return ok
+
+
+def _dask_task(fn: Callable, item: Any) -> Any:
+    """A maglev task in a Dask worker: the malloc thresholds restored, then ``fn(item)``."""
+    tune_worker_malloc()
+    return fn(item)
+
+
 class DaskRunner:
     """Runs on a running ``dask.distributed`` cluster; a run whose worker is lost is resubmitted once."""
 
@@ -212,7 +253,7 @@ class DaskRunner:
         count = _Counter(len(items), self.workers, progress, label)
         tries = {i: 1 for i in range(len(items))}
         stamp = f"{time.time_ns()}"
-        futures = {self.client.submit(fn, item, pure=False, key=f"maglev-{label}-{stamp}-{i}-1"): i
+        futures = {self.client.submit(_dask_task, fn, item, pure=False, key=f"maglev-{label}-{stamp}-{i}-1"): i
                    for i, item in enumerate(items)}
         with self.client.as_current():  # as_completed finds its client as the current one
             return self._collect(fn, items, futures, as_completed(list(futures)), tries, stamp, count, progress,
@@ -233,7 +274,8 @@ class DaskRunner:
                 if tries[i] < MAX_TRIES:
                     tries[i] += 1
                     progress(f"  [{label}] run {i} lost its worker ({type(exc).__name__}); retrying")
-                    again = self.client.submit(fn, items[i], pure=False, key=f"maglev-{label}-{stamp}-{i}-{tries[i]}")
+                    again = self.client.submit(_dask_task, fn, items[i], pure=False,
+                                               key=f"maglev-{label}-{stamp}-{i}-{tries[i]}")
                     futures[again] = i
                     stream.add(again)
                     continue
