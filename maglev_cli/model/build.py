@@ -24,6 +24,7 @@ from maglev_cli.model.parametric import UncertainParameter
 from maglev_cli.model.plants import PlantModel, build_plant_model
 from maglev_cli.spec import BlockConnection, Spec, UncertaintyBlockSpec
 from maglev_cli.spec.forms import form_names
+from maglev_cli.spec.sizes import default_signal_names
 from maglev_cli.systems import is_stable
 
 
@@ -64,8 +65,8 @@ def build_plant(spec: Spec) -> PlantModel:
         sys = lti_system(p, "plant", nominal)
         model = PlantModel(
             system=sys,
-            input_names=tuple(f"u{i}" for i in range(sys.ninputs)),
-            output_names=tuple(f"y{i}" for i in range(sys.noutputs)),
+            input_names=default_signal_names("u", sys.ninputs),
+            output_names=default_signal_names("y", sys.noutputs),
             parameters=nominal,
         )
     names_in = tuple(p.inputs) if p.inputs else model.input_names

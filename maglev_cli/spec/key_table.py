@@ -6,7 +6,7 @@ Read by :mod:`maglev_cli.spec.keys` to refuse unknown keys before pydantic is im
 # fmt: off
 ROOT = 'Spec'
 
-SOURCES_SHA256 = 'a45fd909352f698ec84590ecd14d56bf6e92b8d2748556e73d31b45b749291ad'
+SOURCES_SHA256 = 'f48b13ba8a28555fa2f4edbe09b590a0244dfce499648d26d4e3fae3b7b4a3b8'
 
 TABLE = {'AnalysisSpec': {'omega_min': None, 'omega_max': None, 'points_per_decade': None},
  'BlockConnection': {'system': None, 'input': None, 'output': None},

@@ -40,6 +40,23 @@ PHYSICAL_UNCERTAIN_PARAMETERS: dict[str, frozenset[str]] = {
 }
 
 
+def default_signal_names(prefix: str, n: int) -> tuple[str, ...]:
+    """The names an LTI-form plant's signals get when the spec names none (``u0, u1, ...``, ``y0, ...``).
+
+    Parameters
+    ----------
+    prefix : str
+        ``"u"`` for inputs, ``"y"`` for outputs.
+    n : int
+        Number of signals.
+
+    Returns
+    -------
+    tuple of str
+    """
+    return tuple(f"{prefix}{i}" for i in range(n))
+
+
 def _rows(matrix: Any) -> int | None:
     return len(matrix) if isinstance(matrix, list) else None
 
@@ -95,8 +112,7 @@ def plant_signals(spec: Any) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
         size = _lti_size(p)
         if size is None:
             return None
-        ins = tuple(f"u{i}" for i in range(size[0]))
-        outs = tuple(f"y{i}" for i in range(size[1]))
+        ins, outs = default_signal_names("u", size[0]), default_signal_names("y", size[1])
     if p.inputs:
         if len(p.inputs) != len(ins):
             return None  # the model build names that error (plant.inputs)
