@@ -149,10 +149,9 @@ def _design_outcome(spec: Spec, name: str, plant, gp_shared, progress: Progress,
     whole run's failure.
     """
     t0 = time.perf_counter()
-    d = spec.designs[name]
     try:
-        own = d.systems or getattr(d, "r", None) is not None
-        gp = build_generalized_plant(spec, plant, name) if own and spec.interconnection else gp_shared
+        own = _has_own_generalized_plant(spec, name)
+        gp = build_generalized_plant(spec, plant, name) if own else gp_shared
         result = run_design(spec, name, gp, plant, progress)
         if gp is not gp_shared and gp is not None:  # stored with the design: mu can be recomputed from the file
             result = replace(result, generalized_plant=generalized_plant_record(spec, gp, name))
@@ -169,6 +168,12 @@ def _design_outcome(spec: Spec, name: str, plant, gp_shared, progress: Progress,
         return "failed", message, time.perf_counter() - t0
 
 
+def _has_own_generalized_plant(spec: Spec, name: str) -> bool:
+    """True when design ``name`` builds its own generalized plant (its own ``systems`` or loop-shaping ``r``)."""
+    d = spec.designs[name]
+    return spec.interconnection is not None and bool(d.systems or getattr(d, "r", None) is not None)
+
+
 def design_worker(job: DesignJob):
     """A worker's function for one design of a spec (no file I/O, quiet, its Monte Carlo in the worker).
 
@@ -183,7 +188,9 @@ def design_worker(job: DesignJob):
         ``(kind, value, seconds)`` as :func:`_design_outcome` returns it.
     """
     plant = build_plant(job.spec)
-    gp_shared = build_generalized_plant(job.spec, plant) if job.spec.interconnection is not None else None
+    # A design with its own systems builds its own generalized plant; the shared one only otherwise.
+    shared = job.spec.interconnection is not None and not _has_own_generalized_plant(job.spec, job.name)
+    gp_shared = build_generalized_plant(job.spec, plant) if shared else None
     return _design_outcome(job.spec, job.name, plant, gp_shared, quiet, SerialRunner())
 
 def generalized_plant_record(spec: Spec, gp, design: str | None = None) -> GeneralizedPlantRecord | None:

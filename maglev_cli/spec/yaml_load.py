@@ -10,12 +10,19 @@ use, so an alias bomb is refused before it is walked).
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import yaml
 
 from maglev_cli.errors import SpecError
 from maglev_cli.spec.limits import MAX_YAML_DEPTH, MAX_YAML_NODES
+
+
+# The last document parsed, by its text: the CLI's key pre-check (spec.keys.quick_check_file) and
+# load_spec read the same file one after the other, and a second parse costs ~10 ms of the start-up.
+# Only successful parses are kept; callers get a deep copy, so the cached tree is never changed.
+_LAST_PARSED: tuple[str, Any] | None = None
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -116,9 +123,14 @@ def load_yaml(text: str, source: str) -> Any:
     SpecError
         Invalid YAML (with line and column), a duplicate key, or a document too deep or too large.
     """
+    global _LAST_PARSED
+    if _LAST_PARSED is not None and _LAST_PARSED[0] == text:
+        return copy.deepcopy(_LAST_PARSED[1])
     _check_flow_depth(text, source)
     try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+        _LAST_PARSED = (text, data)
+        return copy.deepcopy(data)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
