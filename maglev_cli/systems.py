@@ -442,7 +442,7 @@ def sigma_max(H_omega: np.ndarray) -> np.ndarray:
     return np.linalg.svd(np.moveaxis(H_omega, -1, 0), compute_uv=False)[:, 0]
 
 
-def hinf_norm(sys: ct.StateSpace, tol: float = 1e-10) -> tuple[float, float]:
+def hinf_norm(sys: ct.StateSpace, tol: float = 1e-10, *, poles: np.ndarray | None = None) -> tuple[float, float]:
     """H-infinity norm and peak frequency of a stable system (SLICOT AB13DD).
 
     Parameters
@@ -451,6 +451,9 @@ def hinf_norm(sys: ct.StateSpace, tol: float = 1e-10) -> tuple[float, float]:
         The system (continuous or discrete).
     tol : float
         Relative tolerance of AB13DD.
+    poles : ndarray, optional
+        The system's poles (:func:`poles_of`) when the caller has them already (their test for poles on the
+        stability boundary is then not computed again: 3 % of an order-160 H-infinity design).
 
     Returns
     -------
@@ -464,7 +467,7 @@ def hinf_norm(sys: ct.StateSpace, tol: float = 1e-10) -> tuple[float, float]:
     discrete = dt is not None
     if n == 0:
         return float(np.linalg.norm(np.asarray(sys.D, dtype=float), 2)), 0.0
-    poles = poles_of(sys)
+    poles = poles_of(sys) if poles is None else np.asarray(poles)
     if (discrete and np.any(np.abs(np.abs(poles) - 1) < 1e-12)) or (
         not discrete and np.any(np.abs(poles.real) < 1e-14 * np.maximum(1, np.abs(poles)))
     ):

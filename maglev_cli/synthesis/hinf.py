@@ -35,7 +35,7 @@ import scipy.linalg.lapack as _lapack
 import slycot
 
 from maglev_cli.errors import SynthesisError
-from maglev_cli.systems import abcd, hinf_norm, is_stable, lower_lft, max_real_pole, state_space
+from maglev_cli.systems import abcd, hinf_norm, lower_lft, poles_of, response_at, state_space
 
 
 @dataclass(frozen=True)
@@ -231,6 +231,9 @@ class _Feasibility:
     ratio: float | None  # rho(X Y) / gamma^2 when X and Y exist and are positive semidefinite
     why: str = ""
     axis: float = 0.0  # smaller of the two Hamiltonians' min |Re eig| / max |Re eig| (0 when one fails)
+    # Why it failed: "axis" (a Hamiltonian with eigenvalues on the imaginary axis), "indefinite" (X or Y
+    # not >= 0), "ratio" (rho(X Y) >= gamma^2) or "other" (D11 bound, R singular, X unbounded).
+    kind: str = ""
 
 
 def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
@@ -292,16 +295,16 @@ def _riccati_conditions(P: ct.StateSpace, n_y: int, n_u: int, gamma: float, lowe
     SB10FD call and far below a norm computation of the closed loop.
     """
     if not gamma > lower * (1.0 + 1e-12):
-        return _Feasibility(False, None, f"gamma {gamma:.6g} not above the D11 bound {lower:.6g}")
+        return _Feasibility(False, None, f"gamma {gamma:.6g} not above the D11 bound {lower:.6g}", kind="other")
     A, B, C, D = abcd(P)
     n_w = P.ninputs - n_u
     n_z = P.noutputs - n_y
     X, why, axis_x = _stabilizing_solution(A, B, C[:n_z], D[:n_z], n_w, gamma)
     if X is None:
-        return _Feasibility(False, None, f"X Riccati: {why}")
+        return _Feasibility(False, None, f"X Riccati: {why}", kind="axis" if "axis" in why else "other")
     Y, why, axis_y = _stabilizing_solution(A.T, C.T, B[:, :n_w].T, D[:, :n_w].T, n_z, gamma)
     if Y is None:
-        return _Feasibility(False, None, f"Y Riccati: {why}")
+        return _Feasibility(False, None, f"Y Riccati: {why}", kind="axis" if "axis" in why else "other")
     # X(gamma) grows (in the semidefinite order) as gamma falls, so a real loss of definiteness is an
     # eigenvalue through infinity, back from large negative values: a negative eigenvalue that is tiny against
     # the largest is rounding (the beam's Y has -2e-12 against 6e-6 at every gamma).
@@ -309,74 +312,158 @@ def _riccati_conditions(P: ct.StateSpace, n_y: int, n_u: int, gamma: float, lowe
         ev = np.linalg.eigvalsh(M)
         # (plus an absolute 1e-10 on the balanced plant, for a solution that is zero, as Y of the NCF problem)
         if ev.size and ev[0] < -1e-5 * max(abs(ev[-1]), abs(ev[0])) - 1e-10:
-            return _Feasibility(False, None, f"{name} not positive semidefinite (eigenvalue {ev[0]:.3g})")
+            return _Feasibility(False, None, f"{name} not positive semidefinite (eigenvalue {ev[0]:.3g})",
+                                kind="indefinite")
     rho = float(np.max(np.abs(np.linalg.eigvals(X @ Y)))) if X.size else 0.0
     ratio = rho / gamma**2
     if not np.isfinite(ratio):
-        return _Feasibility(False, None, "rho(X Y) not finite")
+        return _Feasibility(False, None, "rho(X Y) not finite", kind="other")
     if ratio >= 1.0:
-        return _Feasibility(False, ratio, f"rho(X Y) = {ratio:.6g} gamma^2 >= gamma^2")
+        return _Feasibility(False, ratio, f"rho(X Y) = {ratio:.6g} gamma^2 >= gamma^2", kind="ratio")
     return _Feasibility(True, ratio, axis=min(axis_x, axis_y))
 
 
 _EXIST_GUARD = 0.25
+# The frequency bound (:func:`_frequency_lower_bound`): grid points per decade, local maxima zoomed in the first
+# round, points per zoom round (at least response_at's batched Schur route's 64), most rounds.
+_GRID_PER_DECADE = 12
+_ZOOM_PEAKS = 3
+_ZOOM_POINTS = 66
+_ZOOM_ROUNDS = 5
+
+
+def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float) -> tuple[float, float]:
+    """A lower bound on the optimal gamma from the plant's frequency response: ``(bound, omega)``.
+
+    For every stabilizing K, ``T(jw) = P11 + P12 Q P21`` with ``Q = K (I - P22 K)^-1``: the part of z
+    orthogonal to the range of ``P12(jw)`` and the response to the w in the null space of ``P21(jw)`` are
+    out of any controller's reach, so ``||T||_inf >= sigma_max(U_perp(jw)^* P11(jw))`` and
+    ``>= sigma_max(P11(jw) V_perp(jw))`` at every omega (U_perp, V_perp: orthonormal complements from SVDs
+    of P12 and P21). Their supremum over omega is where the X (or Y) Hamiltonian first reaches the imaginary
+    axis as gamma falls (its eigenvalues there are the zeros of ``[P11 P12]~ [P11 P12] - diag(gamma^2 I, 0)``),
+    so it is the optimum itself whenever the existence of X or Y, not rho(X Y), limits it (the order-160
+    bench plant, where the search then needs one Riccati test instead of 15). Every sampled value is a bound
+    (rounding aside): a log grid over the poles' range with the lightly damped poles' frequencies, then zoom
+    rounds between the neighbours of the largest local maxima (the three largest first, then the best one)
+    until a round gains less than ``tolerance / 100``. Cost: a few batched ``response_at`` calls (real Schur
+    form, O(n^2) per point), about one Riccati test at order 160. ``(0, 0)`` when P12 and P21 are square.
+    """
+    A, B, C, D = abcd(P)
+    n = A.shape[0]
+    n_w, n_z = P.ninputs - n_u, P.noutputs - n_y
+    if n == 0 or n_w <= 0 or n_z <= 0 or (n_z <= n_u and n_w <= n_y):
+        return 0.0, 0.0
+    ev = np.linalg.eigvals(A)
+    mag = np.abs(ev)
+    mag = mag[np.isfinite(mag) & (mag > 0.0)]
+    w_lo, w_hi = (float(mag.min()) / 100.0, float(mag.max()) * 100.0) if mag.size else (1e-3, 1e3)
+    w_hi = max(w_hi, 10.0 * w_lo)
+    light = ev[(ev.imag > 0.0) & (np.abs(ev.real) < 0.3 * np.abs(ev))]  # peaks narrower than the grid's spacing
+    n_grid = int(_GRID_PER_DECADE * math.log10(w_hi / w_lo)) + 2
+    # omega = 0 too (the bound of the 10-state bench plant of seed 3 peaks there) unless A is singular
+    dc = [0.0] if mag.size == ev.size and mag.min() > 1e-9 * mag.max() else []
+    omega = np.unique(np.concatenate([dc, np.geomspace(w_lo, w_hi, n_grid), np.abs(light), light.imag]))
+
+    def bound_at(w: np.ndarray) -> np.ndarray:
+        G = np.moveaxis(response_at(A, B, C, D, 1j * w), -1, 0)  # (F, outputs, inputs)
+        P11 = G[:, :n_z, :n_w]
+        out = np.zeros(w.size)
+        if n_z > n_u:
+            # The last n_z - n_u left singular vectors: the complement of range(P12) (part of it where P12 loses
+            # rank, which still gives a bound).
+            U = np.linalg.svd(G[:, :n_z, n_w:])[0][:, :, n_u:]
+            out = np.maximum(out, np.linalg.svd(np.conj(np.swapaxes(U, 1, 2)) @ P11, compute_uv=False)[:, 0])
+        if n_w > n_y:
+            Vh = np.linalg.svd(G[:, n_z:, :n_w])[2][:, n_y:, :]
+            out = np.maximum(out, np.linalg.svd(P11 @ np.conj(np.swapaxes(Vh, 1, 2)), compute_uv=False)[:, 0])
+        return np.where(np.isfinite(out), out, 0.0)  # (a pole on the axis: no bound there)
+
+    vals = bound_at(omega)
+    for k in range(_ZOOM_ROUNDS):
+        best = float(vals.max())
+        peaks = np.flatnonzero(np.r_[True, vals[1:] >= vals[:-1]] & np.r_[vals[:-1] >= vals[1:], True])
+        peaks = peaks[np.argsort(-vals[peaks])][: _ZOOM_PEAKS if k == 0 else 1]
+        peaks = peaks[omega[peaks] > 0.0]  # (a maximum at omega = 0 is sampled exactly)
+        if not peaks.size:
+            break
+        per_peak = -(-_ZOOM_POINTS // peaks.size)
+        new = np.concatenate([np.geomspace(omega[i - 1] if i > 0 and omega[i - 1] > 0.0 else 0.5 * omega[i],
+                                           omega[min(i + 1, omega.size - 1)], per_peak + 2)[1:-1] for i in peaks])
+        omega = np.concatenate([omega, new])
+        vals = np.concatenate([vals, bound_at(new)])
+        order = np.argsort(omega, kind="stable")
+        omega, vals = omega[order], vals[order]
+        if best > 0.0 and vals.max() <= best * (1.0 + tolerance / 100.0):
+            break
+    i = int(np.argmax(vals))
+    return float(vals[i]), float(omega[i])
 
 
 def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
     """Smallest gamma meeting the Riccati conditions, to ``tolerance`` relative: (gamma_opt, steps, why).
 
-    A bracket [lo, hi] on log(gamma), hi always feasible. Two facts shrink it faster than plain bisection:
-    X(gamma) and Y(gamma) do not increase with gamma, so a feasible gamma with rho(X Y) = r proves
-    gamma_opt >= sqrt(r) (a lower end for free); and gamma^2 / rho(X Y) is smooth and nearly linear
-    in gamma where X and Y exist, so a secant on it (the last infeasible and feasible points, or an
-    extrapolation from the two last feasible ones) replaces most bisection steps; where the optimum is
-    where X or Y ceases to exist, the same on the squared distance of the Hamiltonian's eigenvalues
-    from the axis.
+    A bracket [lo, hi] on log(gamma), hi always feasible, started from the frequency bound
+    (:func:`_frequency_lower_bound`, the optimum when the existence of X or Y limits it: one test then).
+    X(gamma) and Y(gamma) do not increase with gamma, so q(gamma) = sqrt(rho(X Y)) does not either: a
+    feasible gamma proves gamma_opt >= q(gamma) (a lower end for free), and an infeasible one where X and Y
+    exist proves every level above q(gamma) feasible (an upper end for free, the first candidate after it).
+    Between them a secant chosen by what limits the lower end: on q(gamma) - gamma (nearly linear, slope at
+    most -1) where rho(X Y) does, on gamma^2 / rho(X Y) - 1 from the two last feasible points where X or Y
+    becomes indefinite (rho ~ 1 / (gamma - gamma_Y) there), and on the squared distance of the Hamiltonian's
+    eigenvalues from the axis where X or Y ceases to exist (it reaches the axis like sqrt(gamma - gamma_X)).
     Candidates stay inside the bracket and at least a third of the tolerance from its ends; after two
     steps that did not halve the bracket the next one bisects.
     """
     lower = _lower_bound(P, n_y, n_u)
+    freq_bound, _ = _frequency_lower_bound(P, n_y, n_u, tolerance)
     steps = 0
     last_why = ""
-    lo = lower  # infeasible (or the D11 bound, or proved below the optimum)
+    lo = max(lower, freq_bound * (1.0 - 1e-9))  # infeasible (or a bound: D11, frequency, sqrt(rho) of a feasible point)
     hi = None
-    # (gamma, gamma^2 / rho(X Y) - 1) of the last infeasible point where X, Y exist (< 0), of the last
-    # feasible point (> 0) and of the feasible one before it.
-    inf_pt: tuple[float, float] | None = None
-    feas_pt: tuple[float, float] | None = None
-    feas_prev: tuple[float, float] | None = None
-    # (gamma, axis^2) of the two last feasible points: the Hamiltonian eigenvalue nearest the axis reaches it
-    # like sqrt(gamma - gamma_X), so axis^2 is nearly linear in gamma where existence limits the optimum.
+    cap = math.inf  # sqrt(rho(X Y)) of an infeasible point: feasible by monotonicity (not yet tested)
+    # (gamma, sqrt(rho) - gamma) of the two last points where X, Y exist; (gamma, gamma^2 / rho - 1) and
+    # (gamma, axis^2) of the two last feasible points.
+    ratio_pts: list[tuple[float, float]] = []
+    psi_pts: list[tuple[float, float]] = []
     axis_pts: list[tuple[float, float]] = []
-    # What the lower end is: "ratio" (X, Y exist, rho(X Y) too large), "exist" (X or Y does not exist or is
-    # indefinite: no smooth model across it) or "bound" (sqrt(rho) of a feasible point, the D11 bound).
+    # What the lower end is: a failure's kind ("ratio", "indefinite", "axis", "other") or "bound".
     lo_kind = "bound"
 
     def evaluate(g: float) -> bool:
-        nonlocal lo, hi, inf_pt, feas_pt, feas_prev, last_why, lo_kind
+        nonlocal lo, hi, cap, last_why, lo_kind
         r = _riccati_conditions(P, n_y, n_u, g, lower)
+        q = g * math.sqrt(r.ratio) if r.ratio is not None else None
+        if q is not None:
+            ratio_pts[:] = ratio_pts[-2:] + [(g, q - g)]
         if r.ok:
             hi = g
             axis_pts[:] = axis_pts[-1:] + [(g, r.axis**2)]
             if r.ratio > 0:
-                feas_prev, feas_pt = feas_pt, (g, 1.0 / r.ratio - 1.0)
-                bound = math.sqrt(r.ratio) * g * (1.0 - 1e-9)
-                if bound > lo:
-                    lo, lo_kind = bound, "bound"
+                psi_pts[:] = psi_pts[-1:] + [(g, 1.0 / r.ratio - 1.0)]
+                if q * (1.0 - 1e-9) > lo:
+                    lo, lo_kind = q * (1.0 - 1e-9), "bound"
         else:
             last_why = r.why
             if g > lo:
-                lo, lo_kind = g, ("ratio" if r.ratio else "exist")
-            if r.ratio:
-                inf_pt = (g, 1.0 / r.ratio - 1.0)
+                lo, lo_kind = g, r.kind
+            if r.kind == "ratio":
+                cap = min(cap, q * (1.0 + 1e-9))
         return r.ok
 
-    g = max(1.0, 2.0 * lower)
+    if freq_bound > lower * (1.0 + 1e-9):
+        g, growth = freq_bound * (1.0 + tolerance / 2.0), 2.0
+    else:
+        g, growth = max(1.0, 2.0 * lower), 10.0
     while steps < max_steps:
         steps += 1
         if evaluate(g):
             break
-        g *= 10.0
+        if cap < math.inf:
+            g = max(cap, g * (1.0 + tolerance))
+        else:
+            # From the frequency bound: 2, 4, 10, 10, ... times the last level
+            g *= growth
+            growth = min(10.0, 2.0 * growth)
     if hi is None:
         raise SynthesisError(
             f"no achievable gamma up to {g / 10.0:.3g} within {max_steps} steps (last failure: {last_why}); "
@@ -387,30 +474,38 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
     stalls = 0
     while math.log(hi / lo) > tolerance and steps < max_steps:
         steps += 1
-        t_lo, t_hi = math.log(lo), math.log(hi)
-        w = t_hi - t_lo
+        use_cap = lo < cap < hi
+        t_lo, t_hi = math.log(lo), math.log(cap if use_cap else hi)
+        w = math.log(hi / lo)
+        if use_cap and t_hi - t_lo <= tolerance:
+            evaluate(cap)  # proved feasible and within the tolerance of the lower end: the last step
+            continue
+        pair = {"axis": axis_pts, "indefinite": psi_pts}.get(lo_kind, ratio_pts)
         t = 0.5 * (t_lo + t_hi)
-        # Secant on psi(gamma) = gamma^2 / rho(X Y) - 1 (zero at the optimum when rho(X Y) limits it): psi is
-        # nearly linear in gamma also where X or Y blows up at the optimum (rho ~ 1 / (gamma - gamma_Y)).
-        # Across the root when an infeasible point has a ratio, else extrapolated from the two last feasible
-        # points; when the lower end is an existence failure (a Hamiltonian reaching the axis, about which psi
-        # says nothing), a secant on axis^2 of the two last feasible points instead.
-        if lo_kind == "exist":
-            pair = tuple(axis_pts) if len(axis_pts) == 2 else (None, None)
-        elif inf_pt is not None and inf_pt[0] < hi:
-            pair = (inf_pt, feas_pt)
-        else:
-            pair = (feas_prev, feas_pt)
-        if pair[0] is not None and pair[1] is not None and stalls < 2:
-            (ga, fa), (gb, fb) = pair
+        if len(pair) >= 2 and stalls < 2:
+            (ga, fa), (gb, fb) = pair[-2:]
             if fa != fb and ga != gb:
                 root = gb - fb * (gb - ga) / (fb - fa)
+                if len(pair) == 3 and len({f for _, f in pair}) == 3:
+                    # q(gamma) - gamma is curved far from the root: inverse quadratic interpolation through the
+                    # three last points (as in Brent's method) where it stays between the bracket's ends
+                    (g0, f0), (g1, f1), (g2, f2) = pair
+                    iqi = (g0 * f1 * f2 / ((f0 - f1) * (f0 - f2)) + g1 * f0 * f2 / ((f1 - f0) * (f1 - f2))
+                           + g2 * f0 * f1 / ((f2 - f0) * (f2 - f1)))
+                    if lo < iqi < hi:
+                        root = iqi
                 t = math.log(root) if root > 0 else t_lo
+                if pair is ratio_pts:
+                    # A third of the tolerance above the predicted root: landing feasible there ends the search
+                    # (its q is the lower end), landing below costs one more step (at its q).
+                    t += tolerance / 3.0
             # Where existence limits the optimum the axis-distance secant predicts low (axis^2 is convex in
             # gamma far from gamma_X) and keeps predicting the same from the same feasible pair: a wider lower
-            # guard there.
-            guard = max(tolerance / 3.0, (_EXIST_GUARD if lo_kind == "exist" else 0.02) * w)
-            t = min(max(t, t_lo + guard), t_hi - guard) if 2 * guard < w else 0.5 * (t_lo + t_hi)
+            # guard there. The cap itself may be a candidate (it is feasible).
+            width = t_hi - t_lo
+            guard = max(tolerance / 3.0, (_EXIST_GUARD if lo_kind == "axis" else 0.02) * width)
+            top = t_hi if use_cap else t_hi - guard
+            t = min(max(t, t_lo + guard), top) if t_lo + guard < top else 0.5 * (t_lo + t_hi)
         evaluate(math.exp(t))
         stalls = stalls + 1 if math.log(hi / lo) > 0.6 * w else 0
     if math.log(hi / lo) > tolerance:
@@ -442,10 +537,11 @@ def _central_controller(sc: _Scaled, n_y: int, n_u: int, gamma: float) -> ct.Sta
 def _verify(P: ct.StateSpace, K: ct.StateSpace, n_y: int, n_u: int, gamma: float, rel_tol: float):
     """Closed loop of the *unscaled* plant: stable and norm at most gamma (within ``rel_tol``)."""
     cl = lower_lft(P, K, n_y, n_u)
-    worst = max_real_pole(cl)
-    if not is_stable(cl):
+    poles = poles_of(cl)  # once, for the stability test (systems.is_stable's margin) and AB13DD's axis test
+    worst = float(np.max(poles.real)) if poles.size else -math.inf
+    if not worst < -1e-9:
         return False, worst, math.inf, f"closed loop unstable (largest real part of a pole {worst:.3g})"
-    norm, _ = hinf_norm(cl)
+    norm, _ = hinf_norm(cl, poles=poles)
     if not norm <= gamma * (1.0 + rel_tol):
         return False, worst, norm, f"closed-loop norm {norm:.6g} exceeds gamma {gamma:.6g}"
     return True, worst, norm, ""
