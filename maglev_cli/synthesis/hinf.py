@@ -325,10 +325,12 @@ def _riccati_conditions(P: ct.StateSpace, n_y: int, n_u: int, gamma: float, lowe
 
 _EXIST_GUARD = 0.25
 # The frequency bound (:func:`_frequency_lower_bound`): grid points per decade, local maxima zoomed in the first
-# round, points per zoom round (at least response_at's batched Schur route's 64), most rounds.
+# round, points per zoom round (above 48 states at least response_at's 64 of its batched Schur route; below, where
+# each point is a small dense solve, fewer), most rounds.
 _GRID_PER_DECADE = 12
 _ZOOM_PEAKS = 3
 _ZOOM_POINTS = 66
+_ZOOM_POINTS_SMALL = 18
 _ZOOM_ROUNDS = 5
 
 
@@ -353,7 +355,21 @@ def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: floa
     n_w, n_z = P.ninputs - n_u, P.noutputs - n_y
     if n == 0 or n_w <= 0 or n_z <= 0 or (n_z <= n_u and n_w <= n_y):
         return 0.0, 0.0
-    ev = np.linalg.eigvals(A)
+    ev, V = np.linalg.eig(A)
+    # The response in modal coordinates where the eigenvectors are well conditioned (O(n m p) per point, all
+    # points in one product: the plant is balanced; its relative error ~ cond(V) eps is far below the search's
+    # tolerance), else response_at's Schur or dense route (the beam's plant).
+    cond = np.linalg.cond(V) if np.all(np.isfinite(ev)) else math.inf
+    modal = None
+    if cond < 1e6:
+        modal = (C @ V, np.linalg.solve(V, B))
+
+    def response(w: np.ndarray) -> np.ndarray:  # (F, outputs, inputs)
+        if modal is None:
+            return np.moveaxis(response_at(A, B, C, D, 1j * w), -1, 0)
+        Cv, Bv = modal
+        return (Cv[None] / (1j * w[:, None, None] - ev[None, None, :])) @ Bv + D[None]
+
     mag = np.abs(ev)
     mag = mag[np.isfinite(mag) & (mag > 0.0)]
     w_lo, w_hi = (float(mag.min()) / 100.0, float(mag.max()) * 100.0) if mag.size else (1e-3, 1e3)
@@ -365,7 +381,7 @@ def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: floa
     omega = np.unique(np.concatenate([dc, np.geomspace(w_lo, w_hi, n_grid), np.abs(light), light.imag]))
 
     def bound_at(w: np.ndarray) -> np.ndarray:
-        G = np.moveaxis(response_at(A, B, C, D, 1j * w), -1, 0)  # (F, outputs, inputs)
+        G = response(w)
         P11 = G[:, :n_z, :n_w]
         out = np.zeros(w.size)
         if n_z > n_u:
@@ -386,7 +402,7 @@ def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: floa
         peaks = peaks[omega[peaks] > 0.0]  # (a maximum at omega = 0 is sampled exactly)
         if not peaks.size:
             break
-        per_peak = -(-_ZOOM_POINTS // peaks.size)
+        per_peak = -(-(_ZOOM_POINTS if n > 48 else _ZOOM_POINTS_SMALL) // peaks.size)
         new = np.concatenate([np.geomspace(omega[i - 1] if i > 0 and omega[i - 1] > 0.0 else 0.5 * omega[i],
                                            omega[min(i + 1, omega.size - 1)], per_peak + 2)[1:-1] for i in peaks])
         omega = np.concatenate([omega, new])
