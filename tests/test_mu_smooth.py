@@ -43,14 +43,19 @@ def _outliers(u):
 
 @pytest.fixture(scope="module")
 def ball_rs():
+    # The polish runs after the quasi-Newton descent (the path of structures with
+    # repeated blocks); the Newton descent of scalar-block structures leaves no
+    # outliers on this curve by itself (tests/test_mu_newton.py), so the polish is
+    # tested on the quasi-Newton descent here.
     M, st, omega = _ball_rs_response()
-    polished = mu_bounds(M, st, omega=omega)
-    real = mu_upper.neighbour_polish
-    mu_upper.neighbour_polish = lambda fun, p, lam, *a, **k: (p, lam)  # the descent alone
+    real, newton = mu_upper.neighbour_polish, mu_upper._USE_NEWTON
+    mu_upper._USE_NEWTON = False
     try:
+        polished = mu_bounds(M, st, omega=omega)
+        mu_upper.neighbour_polish = lambda fun, p, lam, *a, **k: (p, lam)  # the descent alone
         raw = mu_bounds(M, st, omega=omega)
     finally:
-        mu_upper.neighbour_polish = real
+        mu_upper.neighbour_polish, mu_upper._USE_NEWTON = real, newton
     return M, st, raw, polished
 
 

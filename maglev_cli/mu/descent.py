@@ -21,6 +21,10 @@ from maglev_cli.mu.common import TEMPERATURES
 
 # grids shorter than this are optimized in one pass (no coarse grid)
 _MIN_WARM_GRID = 32
+_NEWTON_BACKTRACKS = 8
+_NEWTON_SHRINK = 0.25
+_NEWTON_STAGE_RAD = 0.1
+_NEWTON_GAP_FRACTION = 0.0
 
 
 def bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURES, stop_below=-np.inf):
@@ -154,7 +158,8 @@ def _keep_best(best_p, best, idx, p, ex):
     best_p[idx[better]] = p[better]
 
 
-def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=-np.inf, temperatures=TEMPERATURES):
+def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=-np.inf, temperatures=TEMPERATURES,
+                         stages=None, values=None):
     """Minimize on every 8th grid point, then on the rest from the better of p0 and
     the interpolated coarse solution (scalings vary smoothly along a dense grid).
 
@@ -179,6 +184,12 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
         A row stops as soon as its best exact value is below this.
     temperatures : sequence of float
         Smoothing temperatures; interpolation-started rows use only the lower half.
+    stages : callable, optional
+        The staged minimizer, :func:`bfgs_stages` (default) or :func:`newton_stages`
+        (whose ``fun`` also returns the Hessian).
+    values : callable, optional
+        ``values(idx, p, t) -> (f_smooth, exact)`` on grid rows, for
+        :func:`newton_stages`' line search and the choice of start below.
 
     Returns
     -------
@@ -187,18 +198,30 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
         optimized in one pass).
     """
     F = p0.shape[0]
+    if stages is None:
+        stages = bfgs_stages
+    if values is None:
+        def exact(idx, p, t):
+            return fun(idx, p, t)[2]
+    else:
+        def exact(idx, p, t):
+            return values(idx, p, t)[1]
+
+    def sub(rows):  # the keywords of a stage run on the grid rows ``rows``
+        return {} if values is None else {"values": lambda idx, q, t: values(rows[idx], q, t)}
     stop_below = np.broadcast_to(np.asarray(stop_below, dtype=float), (F,))
     if F < _MIN_WARM_GRID:
-        return bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures, stop_below=stop_below)[0]
+        return stages(fun, p0, free, tol, max_iter, step_max, temperatures, stop_below=stop_below,
+                      **sub(np.arange(F)))[0]
     coarse = np.unique(np.r_[np.arange(0, F, 8), F - 1])
-    pc, _ = bfgs_stages(lambda idx, p, t: fun(coarse[idx], p, t), p0[coarse], free, tol, max_iter, step_max,
-                         temperatures, stop_below=stop_below[coarse])
+    pc, _ = stages(lambda idx, p, t: fun(coarse[idx], p, t), p0[coarse], free, tol, max_iter, step_max,
+                    temperatures, stop_below=stop_below[coarse], **sub(coarse))
     fine = np.setdiff1d(np.arange(F), coarse)
     grid = np.arange(F)
     p_int = np.stack([np.interp(grid[fine], coarse, pc[:, j]) for j in range(p0.shape[1])], axis=1)
     t0 = temperatures[-1]
-    e_int = fun(fine, p_int, t0)[2]
-    e_own = fun(fine, p0[fine], t0)[2]
+    e_int = exact(fine, p_int, t0)
+    e_own = exact(fine, p0[fine], t0)
     p = np.empty_like(p0)
     p[coarse] = pc
     # Where interpolation beats the own start, the grid is dense enough to start the
@@ -207,6 +230,151 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
     low = temperatures[len(temperatures) // 2:]
     for rows, start, temps in ((fine[warm], p_int[warm], low), (fine[~warm], p0[fine[~warm]], temperatures)):
         if rows.size:
-            p[rows], _ = bfgs_stages(lambda idx, q, t, rows=rows: fun(rows[idx], q, t), start, free, tol, max_iter,
-                                      step_max, temperatures=temps, stop_below=stop_below[rows])
+            p[rows], _ = stages(lambda idx, q, t, rows=rows: fun(rows[idx], q, t), start, free, tol, max_iter,
+                                 step_max, temperatures=temps, stop_below=stop_below[rows], **sub(rows))
     return p
+
+
+def newton_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURES, stop_below=-np.inf,
+                  values=None):
+    """Batched Newton minimization with temperature continuation.
+
+    The second-order counterpart of :func:`bfgs_stages` for objectives that supply
+    their Hessian: at each stage, per row, the Newton direction of the smoothed
+    objective with the Hessian's eigenvalues replaced by their absolute values
+    (bounded below; a descent direction also where the Hessian is indefinite,
+    Nocedal and Wright, sec. 3.4), the step capped at ``step_max`` per coordinate and
+    an Armijo backtracking line search.  A row leaves the stage when half its Newton
+    decrement (the predicted decrease) or its actual decrease falls below
+    ``max(tol, 1e-3 t)``, when no step decreases it, or once its best exact value is
+    below ``stop_below``; converged rows drop out of the batch, so late iterations
+    cost only the rows still moving.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(idx, p, t) -> (f_smooth, grad, exact, hess)`` for the rows ``idx`` (int
+        array, length a) at the points ``p`` (a, m): the smoothed objective (a,), its
+        gradient (a, m), the exact objective (a,) and the Hessian (a, m, m).
+    p0 : ndarray, shape (A, m)
+        Starting points, one row per problem.
+    free : ndarray of bool, shape (m,)
+        Columns of ``p`` that are optimized; the others stay at ``p0``.
+    tol : float
+        Stopping tolerance on the predicted and the actual decrease.
+    max_iter : int
+        Iteration bound per temperature stage.
+    step_max : float
+        Largest step per coordinate.
+    temperatures : sequence of float
+        Decreasing smoothing temperatures, one Newton stage each.
+    stop_below : float or ndarray, shape (A,)
+        A row stops as soon as its best exact value is below this.
+    values : callable, optional
+        ``values(idx, p, t) -> (f_smooth, exact)``: the objective alone, for the trial
+        points of the line search (the derivatives are then computed only at the
+        accepted ones).
+
+    Returns
+    -------
+    best_p : ndarray, shape (A, m)
+        Per row, the point with the smallest exact value seen.
+    best : ndarray, shape (A,)
+        That exact value.
+    """
+    A, m = p0.shape
+    fr = np.flatnonzero(free)
+    k = fr.size
+    stop_below = np.broadcast_to(np.asarray(stop_below, dtype=float), (A,))
+    p = p0.copy()
+    best_p, best = p.copy(), np.full(A, np.inf)
+    if k == 0:
+        best[:] = fun(np.arange(A), p, temperatures[-1])[2]
+        return best_p, best
+    # Rows whose smoothed value equals the exact one to within tol at a converged point
+    # leave the continuation: their top eigenvalue is separated from the others by many
+    # temperatures, so at every lower temperature the smoothed objective is the same
+    # function near the point, with the same minimizer.
+    settled = np.zeros(A, dtype=bool)
+    # Per-row step bound (max-norm), remembered across iterations and stages: where the
+    # modified Hessian is nearly flat the Newton step is long and overshoots, and the
+    # length that was last accepted is a better first guess than step_max (a trust
+    # region in the spirit of Nocedal and Wright, ch. 4).
+    rad = np.full(A, float(step_max))
+    for t in temperatures:
+        rows = np.flatnonzero(~(best < stop_below) & ~settled)
+        if rows.size == 0:
+            break
+        f, g, ex, H = fun(rows, p[rows], t)
+        _keep_best(best_p, best, rows, p[rows], ex)
+        stage_tol = max(tol, 1e-3 * t)
+        if t != temperatures[0]:
+            # the minimizer moves by little when the temperature drops: a short first step
+            rad[rows] *= _NEWTON_STAGE_RAD
+        act = np.flatnonzero(~(best[rows] < stop_below[rows]))  # local indices into rows
+        dec = np.full(rows.size, np.inf)  # last predicted or actual decrease per row
+        for _ in range(max_iter):
+            if act.size == 0:
+                break
+            gi = g[act][:, fr]
+            mu, U = np.linalg.eigh(H[act][:, fr[:, None], fr[None, :]])
+            mu = np.abs(mu)
+            mu = np.maximum(mu, 1e-10 * mu[:, -1:] + 1e-300)
+            d = -np.einsum("aij,aj->ai", U, np.einsum("aji,aj->ai", U, gi) / mu)
+            slope = np.einsum("ai,ai->a", gi, d)
+            sb = stop_below[rows[act]]
+            rtol = np.maximum(stage_tol, _NEWTON_GAP_FRACTION * np.where(np.isfinite(sb), best[rows[act]] - sb, 0.0))
+            dec[act] = -0.5 * slope
+            go = -0.5 * slope > rtol
+            act, d, slope, rtol = act[go], d[go], slope[go], rtol[go]
+            if act.size == 0:
+                break
+            dmax = np.abs(d).max(axis=1)
+            sc = np.minimum(1.0, rad[rows[act]] / np.maximum(dmax, 1e-300))
+            d *= sc[:, None]
+            slope *= sc
+            dlen = dmax * sc
+            alpha = np.ones(act.size)
+            accepted = np.zeros(act.size, dtype=bool)
+            for _bt in range(_NEWTON_BACKTRACKS):
+                todo = np.flatnonzero(~accepted)
+                if todo.size == 0:
+                    break
+                la = act[todo]
+                trial = p[rows[la]].copy()
+                trial[:, fr] += alpha[todo, None] * d[todo]
+                if values is None:
+                    ft, gt, et, Ht = fun(rows[la], trial, t)
+                else:
+                    ft, et = values(rows[la], trial, t)
+                _keep_best(best_p, best, rows[la], trial, et)
+                ok = ft <= f[la] + 1e-4 * alpha[todo] * slope[todo]
+                acc, lacc = todo[ok], la[ok]
+                accepted[acc] = True
+                df = f[lacc] - ft[ok]
+                if values is None:
+                    ft_ok, gt_ok, et_ok, Ht_ok = ft[ok], gt[ok], et[ok], Ht[ok]
+                elif ok.any():
+                    ft_ok, gt_ok, et_ok, Ht_ok = fun(rows[lacc], trial[ok], t)
+                if ok.any():
+                    p[rows[lacc]], f[lacc], g[lacc], H[lacc], ex[lacc] = trial[ok], ft_ok, gt_ok, Ht_ok, et_ok
+                # a row whose accepted step decreased f by less than the tolerance is done
+                accepted_small = df <= rtol[acc]
+                dec[lacc] = np.minimum(dec[lacc], df)
+                if accepted_small.any():
+                    slope[acc[accepted_small]] = 0.0
+                alpha[todo[~ok]] *= _NEWTON_SHRINK
+            ra = rows[act[accepted]]
+            full = alpha[accepted] == 1.0
+            capped = sc[accepted] < 1.0
+            rad[ra] = np.where(full, np.where(capped, np.minimum(2.0 * rad[ra], step_max), rad[ra]),
+                               np.maximum(alpha[accepted] * dlen[accepted], 1e-8))
+            keep = accepted & (slope < 0)
+            act = act[keep]
+            act = act[~(best[rows[act]] < stop_below[rows[act]])]
+        # converged to the final tolerance (not the stage's, not cut off by max_iter) and
+        # smooth at the point
+        conv = dec <= tol
+        conv[act] = False
+        settled[rows[conv & (f - ex <= tol)]] = True
+    return best_p, best

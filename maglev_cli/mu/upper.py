@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from maglev_cli.mu.common import ASINH_G_MAX, LOG_D_MAX, TEMPERATURES, Layout, many_blocks, scale
-from maglev_cli.mu.descent import bfgs_stages, warm_started_descent
+from maglev_cli.mu.descent import bfgs_stages, newton_stages, warm_started_descent
 from maglev_cli.mu.shapes import (gshape_gradient, gshape_parts, mean_gshape, mean_log_diag, n_gshape, n_shape,
     shape_factors, shape_gradient)
 
@@ -37,6 +37,10 @@ from maglev_cli.mu.shapes import (gshape_gradient, gshape_parts, mean_gshape, me
 _MIXED_TOL = 1e-2
 _MIXED_ITERS = 60
 _MIXED_TEMPS = TEMPERATURES
+_USE_NEWTON = True
+_NEWTON_TOL = 1e-2
+_NEWTON_ITERS = 30
+_NEWTON_TEMPS = TEMPERATURES
 # Structures with many blocks (common.many_blocks; issue 17: 64 scalar blocks on 300
 # frequencies) take the complex descent with settings for large matrices, where one objective evaluation is an O(n^3) decomposition and not
 # Python overhead: the objective from the eigendecomposition of the Gram matrix
@@ -276,6 +280,107 @@ def _mixed_objective(M, lay, p, t):
     return f, np.concatenate(parts, axis=1), top
 
 
+def _mixed_values(M, lay, p, t):
+    """Smoothed and exact largest eigenvalue of the mixed-bound matrix (no derivatives).
+
+    The line-search trials of :func:`_mixed_objective_hess`: the eigenvalues only, for
+    structures without repeated scalar blocks; p = [x, g] as there.
+
+    Returns
+    -------
+    f, exact : ndarray
+        Smoothed value (A,) and exact lambda_max (A,).
+    """
+    nb = lay.nb
+    Ms = scale(M, lay, p[:, :nb])
+    sw, sz, Es = lay.wi[lay.s_real], lay.zi[lay.s_real], lay.Es[lay.s_real]
+    G = np.zeros((M.shape[0], lay.nw, lay.nz), dtype=complex)
+    G[:, sw, sz] = p[:, nb:2 * nb] @ Es.T
+    GM = G @ Ms
+    lam = np.linalg.eigvalsh(_ct(Ms) @ Ms + 1j * (GM - _ct(GM)))
+    top = lam[:, -1]
+    return top + t * np.log(np.exp((lam - top[:, None]) / t).sum(axis=1)), top
+
+
+def _mixed_objective_hess(M, lay, p, t):
+    """:func:`_mixed_objective` with the Hessian, for structures without repeated scalar blocks.
+
+    p = [x, g] (log d and g per block).  The smoothed maximum is the spectral function
+    f = t log tr exp(H / t); with the eigenpairs (lambda_k, v_k) of H, W = exp(H / t) / tr(.)
+    and the derivatives C_i = V^H (dH / dp_i) V in the eigenbasis, its Hessian is
+    (Daleckii-Krein; e.g. Lewis and Overton 1996, Acta Numerica 5, sec. 5)
+
+        d2f / dp_i dp_j = sum_kl Re(C_i,kl conj(C_j,kl)) xi_kl - grad_i grad_j / t
+                          + tr(W d2H / dp_i dp_j),
+
+    xi_kl = (w_k - w_l) / (lambda_k - lambda_l) (w_k / t on the diagonal), evaluated as
+    w_hi (1 - exp(-|lambda_k - lambda_l| / t)) / |lambda_k - lambda_l| (no cancellation,
+    no overflow).  With M' = T_z M T_w^-1, P = M' V, S = P - j G^H V and
+    Y_j = M' diag(Ew_j) V: dM'/dx_j V = R_j = diag(Ez_j) P - Y_j, C_xj = R_j^H S + S^H R_j,
+    C_gi = j (B_i - B_i^H) with B_i = sum over block i's real positions of
+    conj(V_w)^T P_z; the second derivatives of H are those of M' (the entries of M'
+    times (Ez_i - Ew_i)(Ez_j - Ew_j)) and the cross terms j (dG dM' - dM'^H dG^H)
+    (H is linear in G).  Checked against central differences of the gradient in
+    tests/test_mu_newton.py.
+
+    Returns
+    -------
+    f, grad, exact, hess : ndarray
+        Smoothed value (A,), gradient (A, 2 nb), exact lambda_max (A,) and Hessian
+        (A, 2 nb, 2 nb).
+    """
+    # (batched matrix products rather than many-operand einsums: those run as unblocked
+    # loops, ten times slower at the ball's sizes)
+    nb = lay.nb
+    A = M.shape[0]
+    x, g = p[:, :nb], p[:, nb:2 * nb]
+    Ms = scale(M, lay, x)
+    sw, sz, Es = lay.wi[lay.s_real], lay.zi[lay.s_real], lay.Es[lay.s_real]
+    G = np.zeros((A, lay.nw, lay.nz), dtype=complex)
+    G[:, sw, sz] = g @ Es.T
+    GM = G @ Ms
+    H = _ct(Ms) @ Ms + 1j * (GM - _ct(GM))
+    lam, V = np.linalg.eigh(H)
+    n = lam.shape[1]
+    top = lam[:, -1]
+    e = np.exp((lam - top[:, None]) / t)
+    tot = e.sum(axis=1)
+    w = e / tot[:, None]
+    f = top + t * np.log(tot)
+    P = Ms @ V  # (A, nz, n)
+    S = P - 1j * (_ct(G) @ V)
+    Sw = S * w[:, None, :]
+    # Y_j = M' diag(Ew_j) V and R_j = dM'/dx_j V, (A, nb, nz, n)
+    Y = (Ms[:, None, :, :] * lay.Ew.T[None, :, None, :]) @ V[:, None]
+    R = lay.Ez.T[None, :, :, None] * P[:, None] - Y
+    Cx = _ct(R) @ S[:, None]
+    Cx = Cx + _ct(Cx)
+    Vw = np.conj(V[:, sw, :])  # (A, np, n) at the real positions
+    B = _ct(Es.T[None, :, :, None] * V[:, None, sw, :]) @ P[:, None, sz, :]
+    Cg = 1j * (B - _ct(B))
+    C = np.concatenate([Cx, Cg], axis=1).reshape(A, 2 * nb, n * n)
+    dg = np.arange(n) * (n + 1)
+    grad = np.einsum("ak,ajk->aj", w, C[:, :, dg].real)
+    d = np.abs(lam[:, :, None] - lam[:, None, :]) / t
+    whi = np.maximum(w[:, :, None], w[:, None, :])
+    xi = whi / t * np.where(d > 1e-8, -np.expm1(-d) / np.where(d > 1e-8, d, 1.0), 1.0 - 0.5 * d)
+    hess = ((C * xi.reshape(A, 1, n * n)) @ _ct(C)).real - grad[:, :, None] * grad[:, None, :] / t
+    tmp = (np.conj(Y) * Sw[:, None]).sum(axis=-1)  # (A, nb(j), nz)
+    Phi = np.swapaxes(tmp @ lay.Ez, 1, 2)  # Phi[i, j]: z in block i, Y_j
+    psi = (np.conj(P) * Sw).sum(axis=-1) @ lay.Ez
+    chi = tmp.sum(axis=-1)
+    T = 2.0 * (-(Phi + np.swapaxes(Phi, 1, 2)).real)
+    idx = np.arange(nb)
+    T[:, idx, idx] += 2.0 * (psi + chi).real
+    Rf = R.reshape(A, nb, -1)
+    T += 2.0 * ((np.conj(R) * w[:, None, None, :]).reshape(A, nb, -1) @ np.swapaxes(Rf, 1, 2)).real
+    Xg = -2.0 * ((R[:, :, sz, :] * (Vw * w[:, None, :])[:, None]).sum(axis=-1) @ Es).imag
+    hess[:, :nb, :nb] += T
+    hess[:, :nb, nb:] += Xg
+    hess[:, nb:, :nb] += np.swapaxes(Xg, 1, 2)
+    return f, grad, top, hess
+
+
 def mixed_upper(M, lay, x0, s0, upper_c, tol, max_iter, lower=None):
     """Mixed (D,G) upper bound; never above the complex bound upper_c.
 
@@ -365,7 +470,29 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
 
     # full D, G blocks converge more slowly (G far out): no cap below max_iter there
     iters = max_iter if lay.rep else min(max_iter, _MIXED_ITERS)
-    p = warm_started_descent(fun, p0, free, _MIXED_TOL * tol, iters, stop_below=stop, temperatures=_MIXED_TEMPS)
+    if lay.rep or not _USE_NEWTON:
+        p = warm_started_descent(fun, p0, free, _MIXED_TOL * tol, iters, stop_below=stop, temperatures=_MIXED_TEMPS)
+    else:
+        def fun_h(idx, p, t):
+            q = p.copy()
+            gam = np.clip(p[:, ga], -ASINH_G_MAX, ASINH_G_MAX)
+            sh, ch = np.sinh(gam), np.cosh(gam)
+            q[:, ga] = sh
+            f, grad, ex, hess = _mixed_objective_hess(Mn[idx], lay, q, t)
+            # chain rule for g = sinh(gamma): d2f/dgamma2 = f_gg cosh^2 + f_g sinh
+            hess[:, :, ga] *= ch[:, None, :]
+            hess[:, ga, :] *= ch[:, :, None]
+            hess[:, ga, ga] += grad[:, ga] * sh
+            grad[:, ga] *= ch
+            return f, grad, ex, hess
+
+        def val_h(idx, p, t):
+            q = p.copy()
+            q[:, ga] = np.sinh(np.clip(p[:, ga], -ASINH_G_MAX, ASINH_G_MAX))
+            return _mixed_values(Mn[idx], lay, q, t)
+
+        p = warm_started_descent(fun_h, p0, free, _NEWTON_TOL * tol, min(max_iter, _NEWTON_ITERS), stop_below=stop,
+                                 temperatures=_NEWTON_TEMPS, stages=newton_stages, values=val_h)
     p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     lam = fun(np.arange(F), p, TEMPERATURES[-1])[2]  # exact lambda_max at the returned scalings
     p, lam = neighbour_polish(fun, p, lam, c, upper_c, free, ga, _MIXED_TOL * tol, iters, stop_below=stop)
