@@ -47,7 +47,8 @@ import numpy as np
 
 from maglev_cli.errors import AnalysisError
 from maglev_cli.uncertainty import BlockStructure
-from maglev_cli.mu.common import Layout
+from maglev_cli.mu.common import Layout, many_blocks
+from maglev_cli.mu.complex_descent import many_block_upper
 from maglev_cli.mu.lower import initial_lower, refine_lower
 from maglev_cli.mu.upper import complex_upper, mixed_upper
 
@@ -206,7 +207,7 @@ def mu_bounds(
     if tol <= 0 or max_iter < 1:
         raise AnalysisError(f"mu_bounds: need tol > 0 and max_iter >= 1, got tol={tol}, max_iter={max_iter}")
     F = M.shape[0]
-    x, shapes, upper, start = complex_upper(M, lay, tol, max_iter)
+    x, shapes, upper, start = (many_block_upper if many_blocks(lay) else complex_upper)(M, lay, tol, max_iter)
     # A first lower bound from the complex optimum tells the mixed bound where it
     # cannot improve (the complex bound is already tight) and when to stop early.
     lower, delta, vecs = initial_lower(M, lay, start, tol, max_iter)

@@ -248,8 +248,9 @@ def refine_lower(M, lay, upper, lo, wo, vecs, tol, max_iter):
     blocks, grid continuation (:func:`_continue_along_grid`) runs before and after
     the restarts, and the restarts are spent only where they can raise the peak
     (frequencies whose upper bound is above the largest certified lower bound) or
-    where the grid is too coarse for continuation; with many blocks (``common.many_blocks``)
-    one random start instead of three.  Returns the best certified bound and
+    where the grid is too coarse for continuation.  Complex structures with many blocks
+    (``common.many_blocks``) get no random start: grid continuation from every
+    frequency (:func:`_continue_complex`).  Returns the best certified bound and
     perturbation per frequency (never worse than lo, wo).
 
     Parameters
@@ -300,6 +301,18 @@ def refine_lower(M, lay, upper, lo, wo, vecs, tol, max_iter):
         room &= (upper > lo.max() * (1.0 + 10 * tol)) | coarse
     need = np.flatnonzero(room)
     if need.size == 0:
+        return lo, wo
+    if many_blocks(lay) and not real and F > 1:
+        # Many blocks: no random start, only grid continuation from every frequency to
+        # its neighbours where theirs is relatively further below the upper bound (the
+        # power iteration has many fixed points there, and a better one found at one
+        # frequency usually exists next door).  bench/mu_blocks.py, 64 blocks: a quarter
+        # of the power-iteration rows of one random start plus both neighbours' vectors at
+        # every frequency, the same bounds within 1e-4 at 295 of 300 frequencies (within
+        # 1e-3 at all); 200 random starts of a direct ascent of rho(M Q) at the widest gaps
+        # find nothing better (the gap there is that of the D-scaled bound itself).
+        a, w, q = a.copy(), w.copy(), q.copy()
+        _continue_complex(M, lay, upper, lo, wo, a, w, q, np.flatnonzero(lo > 0), tol, max_iter)
         return lo, wo
     rng = np.random.default_rng(_SEED)
     n = need.size
