@@ -96,9 +96,11 @@ def _glover_additive_problem(n_stable: int, seed: int):
     return P, 1.0 / hsv.min()
 
 
-@pytest.mark.parametrize("n_stable", [7, 37])
+# Order 160: about 1 s CPU with single-threaded BLAS, 6 s of wall time on the shared machine, 45 s when pytest has
+# loaded numpy before maglev_cli could make BLAS single-threaded (two threads on two busy cores).
+@pytest.mark.parametrize("n_stable", [7, 37, pytest.param(157, marks=pytest.mark.slow)])
 def test_optimal_gamma_of_glover_1986_benchmark_within_0_1_percent(n_stable):
-    """Orders 10 and 40 of the Glover (1986) family: the Riccati bisection's optimum within 0.1 % of the exact
+    """Orders 10, 40 and 160 of the Glover (1986) family: the Riccati search's optimum within 0.1 % of the exact
     value (issue 16: regular problems), and a design at 1.001 x gamma_opt accepted as it is (no fallback
     note) with its achieved norm (AB13DD, once) at most that level within the bisection's tolerance."""
     P, exact = _glover_additive_problem(n_stable, seed=n_stable)
@@ -143,3 +145,58 @@ def test_nearly_singular_d12_still_gives_a_verified_optimum():
     r = hinf_synthesis(P, 1, 1, "optimal", check=False)
     assert r.gamma_optimal == pytest.approx(2 * a * eps, rel=1e-3)
     assert r.closed_loop_norm <= r.gamma * (1 + 1e-4) and r.closed_loop_max_real_pole < 0
+
+
+def _bench_plant(order: int, seed: int):
+    """The random generalized plants of bench/hinf_scaling.py (three w, two u, three z, two y)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "hinf_scaling.py"
+    spec = importlib.util.spec_from_file_location("hinf_scaling_bench", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.random_plant(order, seed=seed)
+
+
+def test_frequency_bound_is_a_lower_bound_and_the_existence_limit():
+    """Issue 17: the frequency bound max_w sigma(U_perp* P11), sigma(P11 V_perp) holds for every stabilizing
+    controller (checked against the achieved AB13DD norm of two controllers, at the optimum and at 3 x it), and
+    where existence limits the optimum (bench plant of order 10, seed 3: the bound peaks at omega = 0) it is
+    where the Riccati conditions change: infeasible (a Hamiltonian on the axis) 0.1 % below, feasible 0.1 %
+    above. The search then needs one Riccati test (15 on the order-160 bench plant before)."""
+    from maglev_cli.synthesis.hinf import _frequency_lower_bound, _lower_bound, _riccati_conditions, _scale_plant
+
+    P, n_y, n_u = _bench_plant(10, 3)
+    sc = _scale_plant(P, n_y, n_u)
+    bound, _ = _frequency_lower_bound(sc.P, n_y, n_u, 1e-4)
+    lower = _lower_bound(P, n_y, n_u)
+    below = _riccati_conditions(sc.P, n_y, n_u, bound * 0.999, lower)
+    assert not below.ok and below.kind == "axis", below.why
+    assert _riccati_conditions(sc.P, n_y, n_u, bound * 1.001, lower).ok
+    r = hinf_synthesis(P, n_y, n_u, "optimal")
+    assert r.bisection_steps <= 2
+    assert bound <= r.gamma_optimal <= bound * (1 + 1e-4)
+    assert bound <= r.closed_loop_norm
+    far = hinf_synthesis(P, n_y, n_u, 3 * r.gamma_optimal)
+    assert bound <= hinf_norm(lower_lft(P, far.controller, n_y, n_u))[0]
+
+
+def test_bench_plants_optimum_independent_of_the_search_path():
+    """The search (frequency bound, sqrt(rho(X Y)) bounds, secant / inverse quadratic steps) against a plain
+    bisection of the same Riccati conditions to 1e-7 on bench plants of orders 10 and 40 (rho(X Y)-, existence-
+    and indefiniteness-limited optima): within the tolerance 1e-4, never below the bisection's infeasible end."""
+    from maglev_cli.synthesis.hinf import _lower_bound, _optimal_gamma, _riccati_conditions, _scale_plant
+
+    for order, seed in ((10, 10), (10, 1), (10, 3), (40, 3)):
+        P, n_y, n_u = _bench_plant(order, seed)
+        sc = _scale_plant(P, n_y, n_u)
+        lower = _lower_bound(P, n_y, n_u)
+        g, steps, _ = _optimal_gamma(sc.P, n_y, n_u, 1e-4, 60)
+        lo, hi = 1.0, 1e4
+        assert not _riccati_conditions(sc.P, n_y, n_u, lo, lower).ok and _riccati_conditions(sc.P, n_y, n_u, hi, lower).ok
+        while hi / lo - 1 > 1e-7:
+            mid = np.sqrt(lo * hi)
+            lo, hi = (lo, mid) if _riccati_conditions(sc.P, n_y, n_u, mid, lower).ok else (mid, hi)
+        assert lo <= g <= hi * (1 + 1e-4), (order, seed, g, lo)
+        assert steps <= 12, (order, seed, steps)
