@@ -13,10 +13,14 @@ Delta.  Three cases, each on 1000 log-spaced frequencies:
   scalars (delta_i, delta_x, delta_M), one complex scalar (Delta_i) and one
   complex scalar performance block (Delta_perf);
 - ``ball_spec``: the real thing, the closed loop of ``specs/ball.yaml`` with the
-  published controller (eq. 19) on the same grid (skipped if the spec does not build).
+  published controller (eq. 19) on 1e-3..1e5 rad/s, the grid of ``make bench`` stage 6
+  (skipped if the spec does not build).
 
-For each case it prints the best wall time of ``--repeats`` runs, the peak
-upper and lower bounds, the relative gap at the peak (``MuBoundsResult.peak_gap``)
+For each case it prints the best wall time of ``--repeats`` runs, the best
+process CPU time (``time.process_time``) and its ratio to the CPU time of one
+batched SVD of the same (F, n, n) stack (:func:`svd_reference`: the best of 20
+calls of ``np.linalg.svd(M, compute_uv=False)``, and in brackets with the singular
+vectors; issue 17's target for the ball is 50x), the peak upper and lower bounds, the relative gap at the peak (``MuBoundsResult.peak_gap``)
 and the largest per-frequency gap.  ``--profile CASE`` runs cProfile once on
 that case and prints the 25 most expensive functions (cumulative time).
 ``--seeds N`` adds the ball case for the systems of seeds 0..N-1 (time and gaps
@@ -77,6 +81,35 @@ def random_stable_response(omega: np.ndarray, n_io: int = 5, seed: int = SEED) -
     return np.moveaxis(H, 0, -1)
 
 
+def svd_reference(M: np.ndarray, repeats: int = 20) -> tuple[float, float]:
+    """Best process CPU time of one batched SVD of the stack ``M`` (n, n, F) over frequency.
+
+    Returns ``(singular values only, with the singular vectors)`` in seconds: the unit
+    of issue 17's "within 50x of one SVD per frequency".
+    """
+    stack = np.ascontiguousarray(np.moveaxis(M, -1, 0))
+    out = []
+    for kw in ({"compute_uv": False}, {"full_matrices": False}):
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.process_time()
+            np.linalg.svd(stack, **kw)
+            best = min(best, time.process_time() - t0)
+        out.append(best)
+    return out[0], out[1]
+
+
+def timed_bounds(M, st, omega, repeats):
+    """``mu_bounds`` ``repeats`` times: (best wall time, best CPU time, the last result)."""
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = mu_bounds(M, st, omega=omega)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus), res
+
+
 def cases(n_freq: int) -> dict[str, tuple[np.ndarray, np.ndarray, BlockStructure]]:
     """The three benchmark problems: name -> (omega, M_omega, structure)."""
     omega = np.logspace(-2, 4, n_freq)
@@ -116,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     probs = cases(args.freq)
     try:
-        probs["ball_spec"] = ball_spec_case(probs["ball"][0])
+        # the grid of bench/run.py's stage 6 (stage_ball_mu), so the two report the same ratio
+        probs["ball_spec"] = ball_spec_case(np.logspace(-3, 5, args.freq))
     except Exception as exc:  # the spec belongs to another module: report, do not fail the timing
         print(f"ball_spec skipped: {type(exc).__name__}: {exc}")
     if args.profile:
@@ -125,26 +159,23 @@ def main(argv: list[str] | None = None) -> int:
         prof.runcall(mu_bounds, M, st, omega=omega)
         pstats.Stats(prof).sort_stats("cumulative").print_stats(25)
         return 0
-    print(f"{'case':<10s} {'time [s]':>9s} {'peak upper':>11s} {'peak lower':>11s} {'peak gap':>9s} {'max gap':>8s}")
+    print(f"{'case':<10s} {'wall [s]':>9s} {'CPU [s]':>8s} {'x SVD (with U, V)':>18s} {'peak upper':>11s} "
+          f"{'peak lower':>11s} {'peak gap':>9s} {'max gap':>8s}")
     for name in args.case or list(probs):
         omega, M, st = probs[name]
-        times = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            res = mu_bounds(M, st, omega=omega)
-            times.append(time.perf_counter() - t0)
-        print(f"{name:<10s} {min(times):9.3f} {res.peak_upper:11.5f} {res.peak_lower:11.5f} "
+        wall, cpu, res = timed_bounds(M, st, omega, args.repeats)
+        s_only, s_uv = svd_reference(M)
+        ratio = f"{cpu / s_only:7.0f} ({cpu / s_uv:4.0f})"
+        print(f"{name:<10s} {wall:9.3f} {cpu:8.3f} {ratio:>18s} {res.peak_upper:11.5f} {res.peak_lower:11.5f} "
               f"{100 * res.peak_gap:8.2f}% {100 * res.gap.max():7.2f}%")
     omega, _, st = probs["ball"]
     for seed in range(args.seeds):
         M = random_stable_response(omega, seed=seed)
-        times = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            res = mu_bounds(M, st, omega=omega)
-            times.append(time.perf_counter() - t0)
-        print(f"{'ball s=' + str(seed):<10s} {min(times):9.3f} {res.peak_upper:11.5f} {res.peak_lower:11.5f} "
-              f"{100 * res.peak_gap:8.2f}% {100 * res.gap.max():7.2f}%")
+        wall, cpu, res = timed_bounds(M, st, omega, args.repeats)
+        s_only, s_uv = svd_reference(M)
+        ratio = f"{cpu / s_only:7.0f} ({cpu / s_uv:4.0f})"
+        print(f"{'ball s=' + str(seed):<10s} {wall:9.3f} {cpu:8.3f} {ratio:>18s} {res.peak_upper:11.5f} "
+              f"{res.peak_lower:11.5f} {100 * res.peak_gap:8.2f}% {100 * res.gap.max():7.2f}%")
     return 0
 
 

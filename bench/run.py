@@ -302,20 +302,29 @@ def stage_ball_mu(results: dict, n_freq: int, dkpy_freqs: int, n_jobs: int, time
     cl = lower_lft(gp.system, ball.published_controller(), gp.n_y, gp.n_u)
     omega = np.logspace(-3, 5, n_freq)
     M = frequency_response(cl, omega)[: gp.structure.n_z, : gp.structure.n_w]
-    times, ctimes = [], []
+    from mu_mixed import svd_reference  # bench/mu_mixed.py: the SVD unit of issue 17's target
+
+    times, ctimes, cpus = [], [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         mb = mu_bounds(M, gp.structure, omega=omega)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         t0 = time.perf_counter()
         mc = mu_bounds(M, gp.structure.complexified(), omega=omega)
         ctimes.append(time.perf_counter() - t0)
+    s_only, s_uv = svd_reference(M)
     i = mb.peak_index
     print(f"  ball loop {M.shape[0]}x{M.shape[1]}, blocks {[b.kind for b in gp.structure.blocks]}, {n_freq} frequencies")
     print(f"  maglev mixed mu (upper + certified lower): best of {repeats} {min(times):.3f} s; peak upper "
           f"{mb.peak_upper:.5f}, lower {mb.peak_lower:.5f}, gap at the peak {100 * mb.gap[i]:.2f} %")
+    print(f"  mixed mu CPU time {min(cpus):.3f} s = {min(cpus) / s_only:.0f}x one batched SVD of the stack "
+          f"({1e3 * s_only:.2f} ms CPU, singular values only; {min(cpus) / s_uv:.0f}x the SVD with U, V, "
+          f"{1e3 * s_uv:.2f} ms); target 50x")
     print(f"  maglev complex mu (all blocks complex):    best of {repeats} {min(ctimes):.3f} s; peak upper {mc.peak_upper:.5f}")
     entry = {"n_freq": n_freq, "maglev_mixed_time_s": min(times), "maglev_complex_time_s": min(ctimes),
+             "maglev_mixed_cpu_s": min(cpus), "svd_cpu_s": s_only, "svd_uv_cpu_s": s_uv,
+             "mixed_cpu_over_svd": min(cpus) / s_only,
              "mixed_peak_upper": mb.peak_upper, "mixed_peak_lower": mb.peak_lower, "complex_peak_upper": mc.peak_upper}
     results["ball_mu"] = entry
     sub = np.unique(np.linspace(0, n_freq - 1, dkpy_freqs).astype(int))
