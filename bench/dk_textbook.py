@@ -4,7 +4,8 @@ The generalized plant is dkpy's ``example_skogestad2006_p325`` (G = 1/(75 s + 1)
 W_P = 0.5 (10 s + 1)/(10 s + 1e-5) I, W_I = (s + 0.2)/(0.5 s + 1) I; inputs [w_Delta(2), w(2), u(2)], outputs
 [z_Delta(2), z(2), y(2)]); block structure: two complex scalars (diagonal input uncertainty) and a 2x2
 full performance block, as in the book. Prints our path (mu upper bound per try, D orders, K order) for
-``d_order`` 4 (the book's fits) and ``auto``, with wall and process CPU time.
+``d_order`` 4 (the book's fits) and ``auto``, with wall and process CPU time; mu is the upper bound on the
+analysis's dense, peak-refined grid (the number that counts), and again on the book's 61-point grid.
 
 Run: ``.venv/bin/python bench/dk_textbook.py [max_iterations]`` (dkpy must be installed: ``make bench`` does it).
 
@@ -24,8 +25,10 @@ import control as ct
 import numpy as np
 
 from maglev_cli.model.interconnect import GeneralizedPlant
+from maglev_cli.mu import mu_bounds
 from maglev_cli.spec import DKIterationDesign
 from maglev_cli.synthesis.musyn.dk import dk_iteration
+from maglev_cli.systems import frequency_response, lower_lft
 from maglev_cli.uncertainty import Block, BlockStructure
 from maglev_cli.verification.robustness import verify_controller
 
@@ -40,6 +43,13 @@ def plant() -> GeneralizedPlant:
                             Block("perf", "complex_full", n_w=2, n_z=2)])
     return GeneralizedPlant(P, 4, 2, 4, 2, tuple(f"w{i}" for i in range(6)), tuple(f"z{i}" for i in range(6)),
                             st, (2,))
+
+
+def book_grid_mu(gp: GeneralizedPlant, K: ct.StateSpace) -> float:
+    """Peak of the mu upper bound of ``F_l(P, K)`` on the book's grid only (no refinement: it can miss peaks)."""
+    book = np.logspace(-3, 3, 61)
+    M = frequency_response(lower_lft(gp.system, K, gp.n_y, gp.n_u), book)[: gp.structure.n_z, : gp.structure.n_w]
+    return float(np.max(mu_bounds(M, gp.structure, omega=book).upper))
 
 
 ORDERS = (4, "auto")
@@ -57,9 +67,11 @@ def main() -> None:
         its, best, msgs = dk_iteration(
             gp, design, lambda K: verify_controller(gp, K, "full", omega_min=1e-3, omega_max=1e3, points_per_decade=10),
             print)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         path = [it.mu_peak for it in its]
         print(f"d_order {order}: path {[round(m, 4) for m in path]}; best {its[best].mu_peak:.4f} "
-              f"(try {best + 1}); wall {time.perf_counter() - t0:.1f} s, cpu {time.process_time() - c0:.1f} s")
+              f"(try {best + 1}); wall {wall:.1f} s, cpu {cpu:.1f} s")
+        print(f"  on the book's grid logspace(-3, 3, 61): {[round(book_grid_mu(gp, it.controller), 4) for it in its]}")
         after3 = min(path[:3])
         print(f"  after 3: {after3:.4f} (published {PUBLISHED[2]}: {'met' if after3 <= PUBLISHED[2] else 'not met'}); "
               f"best of {len(path)}: {min(path):.4f} vs published final {PUBLISHED[9]} "

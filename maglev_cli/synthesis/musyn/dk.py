@@ -37,7 +37,7 @@ import control as ct
 import numpy as np
 from scipy.optimize import minimize
 
-from maglev_cli.synthesis.musyn.dscale import fit_dscalings, scaled_plant, scaling_systems
+from maglev_cli.synthesis.musyn.dscale import MU_COST_TOLERANCE, fit_dscalings, scaled_plant, scaling_systems
 from maglev_cli.errors import MaglevError, SynthesisError
 from maglev_cli.model.interconnect import GeneralizedPlant
 from maglev_cli.progress import Progress, quiet
@@ -126,7 +126,7 @@ def dk_iteration(
                 note(f"try {attempt}: {text}")
         P = scaled_plant(gp.system, scaling_systems(fit, gp.structure), gp.n_y, gp.n_u)
         orders_fit = tuple(int(o) for o in fit.orders)
-        return P, orders_fit, _dscales_record(v.omega, data, fit.systems, orders_fit)
+        return P, orders_fit, _dscales_record(v.omega, data, fit.systems, orders_fit), fit, data
 
     def record(h, d_order, dscales, label, t0, extra=""):
         v = verify(h.controller)
@@ -148,6 +148,7 @@ def dk_iteration(
     orders_tried: set = set()  # (base, D orders) of the K steps made
     constant_done = False  # the constant-D step from this base made (it would give the same K again)
     variants = _variants(orders_arg, n_blocks)
+    fits_used: dict = {}  # iteration index -> the dynamic D fit its K step used (the extrapolation's origin)
     stop = None
     if design.target_mu and it.mu_peak <= design.target_mu:
         stop = f"stopped at iteration 1: mu {it.mu_peak:.4f} reached target {design.target_mu}"
@@ -164,7 +165,7 @@ def dk_iteration(
         base_it = iterations[base]
         v_prev, K_prev = base_it.verification, base_it.controller
         extra = f" (from {base + 1}, {_variant_name(variant)})" if (base != len(iterations) - 1 or used > 1) else ""
-        h, label, d_order, dscales = None, "D-K", tuple(0 for _ in range(n_blocks)), None
+        h, label, d_order, dscales, fit = None, "D-K", tuple(0 for _ in range(n_blocks)), None, None
         if design.scalings == "dg" and variant != CONSTANT:
             h, d_order, dscales = _dgk_k_step(gp, design, K_prev, v_prev, variant, attempt, note)
             label = "D-G-K" if h is not None else label
@@ -174,11 +175,17 @@ def dk_iteration(
                 continue
         if h is None and variant != CONSTANT:
             try:
-                P_k, d_order, dscales = d_step(v_prev, variant, K_prev, attempt)
+                P_k, d_order, dscales, fit, data = d_step(v_prev, variant, K_prev, attempt)
                 # The assumptions were checked on P at k = 1. Stable, minimum-phase D scalings on the w and z
                 # channels change neither stabilizability/detectability nor the rank and zero conditions,
                 # but wide scalings make the numerical rank tests unreliable; the result is verified anyway.
                 h = k_step(P_k, "optimal", check=False)
+                if P_k.nstates <= CANDIDATE_MAX_STATES:
+                    h, fit, text = _best_candidate(gp, k_step, v_prev, data, fit, h, fits_used.get(base), variant)
+                    if text:
+                        d_order = tuple(int(o) for o in fit.orders)
+                        dscales = _dscales_record(v_prev.omega, data, fit.systems, d_order)
+                        note(f"try {attempt}: {text}")
             except MaglevError as exc:
                 # Wildly varying scalings (a poor previous controller, badly scaled channels) can give a fit or
                 # a scaled plant the K step cannot use; the minimax constant scalings of the base always give
@@ -189,7 +196,7 @@ def dk_iteration(
                 variants = [x for x in variants[:used]] + [x for x in variants[used:] if x != CONSTANT]
                 note(f"try {attempt}: dynamic D ({_variant_name(variant)}) failed ({_whole(exc)}); "
                      "using constant D scalings")
-                h, d_order, dscales = None, tuple(0 for _ in range(n_blocks)), None
+                h, d_order, dscales, fit = None, tuple(0 for _ in range(n_blocks)), None, None
             else:
                 if (base, d_order) in orders_tried:  # e.g. the automatic order chose the configured one again
                     note(f"try {attempt}: {_variant_name(variant)} chose D orders {list(d_order[:-1])} again; "
@@ -206,6 +213,8 @@ def dk_iteration(
                 continue
         orders_tried.add((base, tuple(d_order)))
         it = record(h, d_order, dscales, label, t0, extra)
+        if fit is not None and label == "D-K" and any(d_order):
+            fits_used[len(iterations) - 1] = fit
         base_mu = iterations[base].mu_peak
         if design.target_mu and it.mu_peak <= design.target_mu:
             stop = f"stopped at iteration {it.k}: mu {it.mu_peak:.4f} reached target {design.target_mu}"
@@ -275,6 +284,104 @@ def _first_k_step(gp: GeneralizedPlant, design: DKIterationDesign, k_step, n_blo
     if sc.badly_scaled or sc.applied:
         note(f"initial_d auto: {sc.summary(names)}; {'; '.join(sc.notes)}")
     return sc.result
+
+
+CANDIDATE_MAX_STATES = 30
+"""Extra D-step candidates (each one more K step) only for scaled plants of at most this many states (the
+distillation's order-5 candidates have 26; on specs/ball.yaml, 4 blocks, the orders 4 and 5 (38, 46) are skipped)."""
+EXTRAPOLATION = (1.0, 2.0)
+"""Steps beta of the extrapolated D data ``log d + beta (log d - log D_base)`` tried besides the data (beta 0)."""
+AUTO_CANDIDATE_ORDERS = (3, 4, 5)
+"""With ``d_order: auto``: uniform orders tried besides the block-wise choice (each with every beta)."""
+
+
+def _best_candidate(gp: GeneralizedPlant, k_step, v: VerificationResult, data, fit, h, fit_base, variant):
+    """The D step's candidate whose K step reaches the lowest gamma: (h, fit, note; note empty if the first won).
+
+    The scaled H-infinity norm of the next K step bounds its mu, so among D fits the one with the lowest
+    achievable gamma is the better D step; the fit of the data (``fit``, K step ``h``) is one candidate, so the
+    choice is never worse than it by that bound. The others (measured on Skogestad & Postlethwaite's Table 8.2
+    plant, issue 16; one K step each):
+
+    - extrapolated data ``log d + beta (log d - log D_base)``, beta in EXTRAPOLATION, when the base iteration's
+      K step used a dynamic fit ``D_base``: D-K is a coordinate descent whose D moves little per iteration
+      (the near-optimal closed loop is flat, so the new optimal D sits close to the one it was designed with);
+      continuing along the move took the distillation path from 1.0329 to 1.0236 after 3 iterations;
+    - with ``d_order: auto``, the uniform orders AUTO_CANDIDATE_ORDERS: the block-wise automatic order compares
+      orders one block at a time, and a higher order than the fit error asks for often gives the lower gamma
+      (orders 3, 4, 5 with beta 0, 1, 2: 1.0186 after 3 iterations and 0.9968 after 10, where the book's
+      order-4 path has 1.0207 and 0.9976).
+
+    A candidate of higher total order than ``fit`` must lower gamma by MU_COST_TOLERANCE (1 %), the automatic
+    order's own rule; one of equal or lower order wins on any decrease. A candidate whose fit or K step fails
+    is skipped; only scaled plants up to CANDIDATE_MAX_STATES states are tried (each candidate costs a K step).
+    With fixed orders only the extrapolated candidates are tried (the configured order is kept).
+
+    Parameters
+    ----------
+    gp : GeneralizedPlant
+        The unscaled plant and its block structure.
+    k_step : callable
+        ``k_step(P, "optimal", check=False)``: the design's K step.
+    v : VerificationResult
+        The base iteration's analysis (grid, mu bound, D data).
+    data : numpy.ndarray, shape (n_blocks, F)
+        The D data the fit ``fit`` was made from.
+    fit : DScaleFitResult
+        The D step's fit of the data; ``h`` its K step.
+    h : HinfResult
+        The K step with ``fit``.
+    fit_base : DScaleFitResult or None
+        The dynamic fit the base iteration's K step used (None: constant D, no extrapolation).
+    variant : list or str
+        The D-step variant (``"auto"`` adds the uniform-order candidates).
+
+    Returns
+    -------
+    h : HinfResult
+        The K step of the chosen candidate.
+    fit : DScaleFitResult
+        Its D fit.
+    note : str
+        Empty when the fit of the data won, else what won and by how much.
+    """
+    data = np.asarray(data, dtype=float)
+    logd = np.log(data / data[-1:])
+    n_fit = logd.shape[0] - 1
+    betas = [0.0]
+    if fit_base is not None:
+        base_log = np.log(np.array([f.magnitude(v.omega) for f in fit_base.fits]))
+        betas += list(EXTRAPOLATION)
+    orders_list = [None]  # None: the orders of ``fit``
+    if variant == "auto":
+        orders_list += [[k] * n_fit for k in AUTO_CANDIDATE_ORDERS]
+    weight = _fit_weight(v)
+    best = (h.gamma, h, fit, "")
+    for beta in betas:
+        for orders in orders_list:
+            if beta == 0.0 and orders is None:
+                continue  # the fit of the data: h itself
+            trial_orders = orders if orders is not None else [int(o) for o in fit.orders[:-1]]
+            if beta == 0.0 and tuple(trial_orders) == tuple(int(o) for o in fit.orders[:-1]):
+                continue
+            target = np.exp(logd + beta * (logd - base_log)) if beta else np.exp(logd)
+            try:
+                trial = fit_dscalings(v.omega, list(target), trial_orders, weight=weight)
+                P = scaled_plant(gp.system, scaling_systems(trial, gp.structure), gp.n_y, gp.n_u)
+                if P.nstates > CANDIDATE_MAX_STATES:
+                    continue
+                hk = k_step(P, "optimal", check=False)
+            except MaglevError:
+                continue
+            # a higher order than the fit's must pay for itself as the automatic order must (dscale.MU_COST_TOLERANCE)
+            higher = sum(trial_orders) > sum(int(o) for o in fit.orders)
+            if hk.gamma < best[0] and (not higher or hk.gamma < (1 - MU_COST_TOLERANCE) * h.gamma):
+                best = (hk.gamma, hk, trial, f"beta {beta:g}, D orders {list(trial_orders)}")
+    _, h_best, fit_best, what = best
+    if not what:
+        return h, fit, ""
+    return h_best, fit_best, (f"D-step candidate {what} gives gamma {h_best.gamma:.4f} "
+                              f"(the fit of the data: {h.gamma:.4f})")
 
 
 FIT_SLACK = 0.02
