@@ -35,7 +35,7 @@ import numpy as np
 
 from maglev_cli.mu.common import LOG_D_MAX, TEMPERATURES, Layout, scale
 from maglev_cli.mu.descent import bfgs_stages, warm_started_descent
-from maglev_cli.mu.upper import _complex_objective_gram, _osborne
+from maglev_cli.mu.upper import _complex_objective_gram
 
 # Basis size of the tracked subspace (the weighted eigenvalues are 1 to 4 at 64
 # blocks; the rest speeds up the convergence of the top ones by lambda_{k+1} / lambda_1).
@@ -170,7 +170,9 @@ class SubspaceGramObjective:
     def _subspace(self, rows, dz, dw, t):
         """Subspace iteration from the stored bases; (converged mask, (f, grad, top))."""
         a = rows.size
-        M, MH = self.M[rows], self.MH[rows]
+        # (the whole grid without a copy of M: 20 MB at 64 blocks on 300 frequencies)
+        full = rows.size == self.M.shape[0] and np.array_equal(rows, np.arange(rows.size))
+        M, MH = (self.M, self.MH) if full else (self.M[rows], self.MH[rows])
         V = self.V[rows]
         ok = np.zeros(a, dtype=bool)
         f, g, top = np.empty(a), np.empty((a, self.lay.nb)), np.empty(a)
@@ -225,6 +227,51 @@ class SubspaceGramObjective:
         return np.linalg.qr(Y1)[0]
 
 
+def balance(M, lay, sweeps=24, damping=0.5):
+    """Osborne balancing of the block-norm matrix by simultaneous (Jacobi) updates: log d (F, nb).
+
+    The start of :func:`maglev_cli.mu.upper._osborne` (``N_ij = ||M[z_i, w_j]||_F``,
+    ``d_i^4 = sum_j N_ji^2 d_j^2 / sum_j N_ij^2 / d_j^2``) with every block updated
+    at once, half a step each sweep, as two batched matrix-vector products: at 64
+    blocks the block-by-block sweeps were a Python loop of 768 passes over the grid
+    (0.18 s); 24 of these sweeps (0.07 s) reach the same balancing objective
+    ``sum_ij N_ij^2 d_i^2 / d_j^2`` to 1e-12 (relative, bench/mu_blocks.py).
+
+    Parameters
+    ----------
+    M : ndarray, complex, shape (F, nz, nw)
+        The matrix seen by Delta, one per frequency.
+    lay : Layout
+        Layout of the block structure.
+    sweeps : int
+        Number of simultaneous updates.
+    damping : float
+        Fraction of the step to the coordinate-wise minimizer taken per sweep.
+
+    Returns
+    -------
+    ndarray, shape (F, nb)
+        Log-scalings, last block 0, within ``+-LOG_D_MAX``.
+    """
+    F, nb = M.shape[0], lay.nb
+    x = np.zeros((F, nb))
+    if nb == 1:
+        return x
+    N2 = lay.Ez.T @ (np.abs(M) ** 2) @ lay.Ew
+    i = np.arange(nb)
+    N2[:, i, i] = 0.0
+    N2T = np.ascontiguousarray(np.swapaxes(N2, 1, 2))
+    for _ in range(sweeps):
+        d2 = np.exp(2.0 * x)
+        row = (N2 @ (1.0 / d2)[:, :, None])[:, :, 0]
+        col = (N2T @ d2[:, :, None])[:, :, 0]
+        ok = (row > 1e-300) & (col > 1e-300)
+        xn = np.where(ok, 0.25 * np.log(np.where(ok, col, 1.0) / np.where(ok, row, 1.0)), x)
+        x = x + damping * (xn - x)
+        x = np.clip(x - x[:, -1:], -LOG_D_MAX, LOG_D_MAX)
+    return x
+
+
 def many_block_upper(M, lay, tol, max_iter):
     """Complex-block upper bound for ``common.many_blocks`` structures (no repeated scalar).
 
@@ -262,7 +309,7 @@ def many_block_upper(M, lay, tol, max_iter):
     free = np.ones(nb, dtype=bool)
     free[nb - 1] = False
     tol, iters = max(tol, MANY_TOL), min(max_iter, MANY_ITERS)
-    p0 = _osborne(M, lay)
+    p0 = balance(M, lay)
     if min(lay.nz, lay.nw) < SUBSPACE_MIN:
         # a full eigendecomposition of a small matrix costs less than the subspace steps
         p = warm_started_descent(lambda idx, q, t: _complex_objective_gram(M[idx], lay, q, t), p0, free, tol, iters,
