@@ -33,8 +33,9 @@ from scipy.optimize import minimize_scalar
 
 from maglev_cli.mu.frequency import frequency_grid, refine_peaks
 from maglev_cli.mu.bounds import mu_bounds
+from maglev_cli.mu.refine_lmi import refine_gaps
 from maglev_cli.errors import AnalysisError
-from maglev_cli.systems import frequency_response, hinf_norm, max_real_pole, upper_lft
+from maglev_cli.systems import frequency_response, hinf_norm, max_real_pole, poles_of, sample_time, upper_lft
 from maglev_cli.uncertainty import Block, BlockStructure
 
 
@@ -205,10 +206,12 @@ def robust_performance_check(
     deltas = _grid(structure, n_grid)
     norms = np.empty(len(deltas))
     stable = np.empty(len(deltas), dtype=bool)
+    moving: list[np.ndarray] = []  # frequencies of the lightly damped poles at each grid value
     for i, d in enumerate(deltas):
         cl = close_uncertainty(M, n_p, _delta_matrix(structure, d))
         stable[i] = max_real_pole(cl) < 0
         norms[i] = hinf_norm(cl)[0] if stable[i] else np.inf
+        moving.append(_light_pole_frequencies(cl))
     worst = int(np.argmax(norms))
     if len(structure.blocks) == 1 and np.isfinite(norms[worst]):
         # One block: the grid's worst point is refined by a bounded scalar search between its neighbours, so
@@ -230,15 +233,16 @@ def robust_performance_check(
         def M_rp(w: np.ndarray) -> np.ndarray:
             return rows[:, None, None] * frequency_response(M, w)
 
+        band = _band_points(moving)
         omega = frequency_grid(M, points_per_decade=points_per_decade)
         seed = mu_bounds(M_rp(omega), rp, omega=omega, mixed=False)
         # Peaks located with the complex bound (the mixed descent with full D, G on a repeated block is 6x the
         # cost, and its peaks sit where the complex bound peaks; the spindle's nominal check: 1.3 s against 7.7 s
         # of CPU on the base grid); the mixed bounds are then computed once, on the refined grid.
         omega, _ = refine_peaks(lambda w: mu_bounds(M_rp(w), rp, mixed=False).upper, omega, seed.upper, rounds=6)
-        res = mu_bounds(M_rp(omega), rp, omega=omega)
-        mu_u, mu_l = res.upper, res.lower
-        mu_up, mu_lp, mu_w = res.peak_upper, res.peak_lower, res.peak_omega
+        omega, mu_u, mu_l = _mixed_bounds(M_rp, rp, omega, band)
+        k = int(np.argmax(mu_u))
+        mu_up, mu_lp, mu_w = float(mu_u[k]), float(np.max(mu_l)), float(omega[k])
         if robust_stability:
             Mq = frequency_response(M, omega)[: structure.n_z, :n_p]
             rs_up = mu_bounds(Mq, structure, omega=omega).peak_upper
@@ -247,6 +251,73 @@ def robust_performance_check(
         gamma, deltas, norms, deltas[worst], float(norms[worst]), bool(stable.all()), omega, mu_u, mu_l,
         mu_up, mu_lp, mu_w, rs_up, passed, time.perf_counter() - t0,
     )
+
+
+def _light_pole_frequencies(cl: ct.StateSpace, damping: float = 0.01) -> np.ndarray:
+    """Frequencies (rad/s) of the lightly damped poles of a continuous closed loop (none for a discrete one)."""
+    if cl.nstates == 0 or sample_time(cl) is not None:
+        return np.zeros(0)
+    p = poles_of(cl)
+    p = p[(p.imag > 0) & (np.abs(p.real) < damping * np.abs(p))]
+    return np.sort(p.imag)
+
+
+def _band_points(moving: list[np.ndarray], n_points: int = 81, rel_join: float = 0.02) -> np.ndarray:
+    """A uniform grid over each band that a lightly damped resonance sweeps as delta moves over its grid.
+
+    Why: with a real parameter in a filter of damping zeta (the AMB paper's 1e-5), mu of the
+    robust-performance problem is large on the whole band ``omega0 (1 +- r)`` the filter's pole sweeps,
+    with its peaks just outside the band's ends, while the closed loop at delta = 0 has its lightly
+    damped poles only at the centre, where the base grid clusters its points (and where mu is small).
+    The lightly damped pole frequencies of all grid values of delta are joined into clusters (gaps
+    below ``rel_join``, relative); a cluster whose frequencies move (spread above 1e-6, relative) gets
+    ``n_points`` points over its range widened by half its width on each side. None without such poles.
+    """
+    f = np.sort(np.concatenate(moving)) if moving else np.zeros(0)
+    if f.size < 2:
+        return np.zeros(0)
+    cuts = np.flatnonzero(np.diff(f) > rel_join * f[1:]) + 1
+    out = []
+    for c in np.split(f, cuts):
+        lo, hi = float(c[0]), float(c[-1])
+        if hi - lo > 1e-6 * hi:
+            width = hi - lo
+            out.append(np.linspace(max(lo - width / 2, lo / 2), hi + width / 2, n_points))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def _mixed_bounds(M_rp, rp: BlockStructure, omega: np.ndarray,
+                  band: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mixed-mu bounds on ``omega`` and at the band's peaks; loose peaks lowered by the balanced LMI.
+
+    The band's peaks are located by the lower bound alone (certified, tight on the band, and about
+    twenty times cheaper than the mixed descent there, whose quasi-Newton steps run long where the
+    real parameter can place the filter's pole: 0.34 s CPU per frequency on the spindle at
+    zeta = 1e-5): ``refine_peaks`` on the lower bound over the grid and the whole band, then the
+    mixed bounds only at the points it added. Where an upper bound is still more than 5 % above its
+    lower bound and could set the peak, :func:`~maglev_cli.mu.refine_lmi.refine_gaps` replaces it by
+    the balanced LMI's certified bound when lower (the spindle at zeta = 1e-5: the descent's 0.94 -
+    1.21 at the filter's centre frequency against a certified 0.2, lower bound 0.04). Returns the grid,
+    the upper and the lower bounds.
+    """
+    res = mu_bounds(M_rp(omega), rp, omega=omega)
+    upper, lower = res.upper, res.lower
+    if band.size:
+        extra = np.setdiff1d(band, omega)
+        w_all = np.concatenate([omega, extra])
+        v_all = np.concatenate([lower, mu_bounds(M_rp(extra), rp, mixed=False).lower]) if extra.size else lower
+        w2, _ = refine_peaks(lambda w: mu_bounds(M_rp(w), rp, mixed=False).lower, w_all, v_all, rounds=4, tol=1e-4)
+        # the points added around the lower bound's peaks, and the band's points at those peaks
+        new = np.union1d(np.setdiff1d(w2, w_all), extra[v_all[omega.size:] >= 0.99 * v_all.max()])
+        if new.size:
+            more = mu_bounds(M_rp(new), rp, omega=new)
+            omega = np.concatenate([omega, new])
+            upper = np.concatenate([upper, more.upper])
+            lower = np.concatenate([lower, more.lower])
+            order = np.argsort(omega, kind="stable")
+            omega, upper, lower = omega[order], upper[order], lower[order]
+    upper, _ = refine_gaps(M_rp(omega), rp, upper, lower)
+    return omega, upper, lower
 
 
 def _nominal_check(M: ct.StateSpace, gamma: float, mu: bool, points_per_decade: int, tol: float,
