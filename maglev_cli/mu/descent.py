@@ -301,6 +301,9 @@ def newton_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATU
     # length that was last accepted is a better first guess than step_max (a trust
     # region in the spirit of Nocedal and Wright, ch. 4).
     rad = np.full(A, float(step_max))
+    if values is not None:
+        # rows whose start already decides the bound need no derivatives at all
+        _keep_best(best_p, best, np.arange(A), p, values(np.arange(A), p, temperatures[0])[1])
     for t in temperatures:
         rows = np.flatnonzero(~(best < stop_below) & ~settled)
         if rows.size == 0:

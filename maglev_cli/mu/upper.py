@@ -280,6 +280,20 @@ def _mixed_objective(M, lay, p, t):
     return f, np.concatenate(parts, axis=1), top
 
 
+# Rows per call of the Newton objective: its (rows, nb, n, n) intermediates fall out of
+# the cache above a few hundred rows (measured on the ball: 24 us/row at 200 rows,
+# 68 us/row at 1000).
+_CHUNK = 256
+
+
+def _chunked(objective, M, lay, p, t):
+    """``objective(M, lay, p, t)`` evaluated on row chunks of at most ``_CHUNK``, results joined."""
+    if M.shape[0] <= _CHUNK:
+        return objective(M, lay, p, t)
+    parts = [objective(M[i:i + _CHUNK], lay, p[i:i + _CHUNK], t) for i in range(0, M.shape[0], _CHUNK)]
+    return tuple(np.concatenate(z, axis=0) for z in zip(*parts))
+
+
 def _mixed_values(M, lay, p, t):
     """Smoothed and exact largest eigenvalue of the mixed-bound matrix (no derivatives).
 
@@ -478,7 +492,7 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
             gam = np.clip(p[:, ga], -ASINH_G_MAX, ASINH_G_MAX)
             sh, ch = np.sinh(gam), np.cosh(gam)
             q[:, ga] = sh
-            f, grad, ex, hess = _mixed_objective_hess(Mn[idx], lay, q, t)
+            f, grad, ex, hess = _chunked(_mixed_objective_hess, Mn[idx], lay, q, t)
             # chain rule for g = sinh(gamma): d2f/dgamma2 = f_gg cosh^2 + f_g sinh
             hess[:, :, ga] *= ch[:, None, :]
             hess[:, ga, :] *= ch[:, :, None]
@@ -489,7 +503,7 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
         def val_h(idx, p, t):
             q = p.copy()
             q[:, ga] = np.sinh(np.clip(p[:, ga], -ASINH_G_MAX, ASINH_G_MAX))
-            return _mixed_values(Mn[idx], lay, q, t)
+            return _chunked(_mixed_values, Mn[idx], lay, q, t)
 
         p = warm_started_descent(fun_h, p0, free, _NEWTON_TOL * tol, min(max_iter, _NEWTON_ITERS), stop_below=stop,
                                  temperatures=_NEWTON_TEMPS, stages=newton_stages, values=val_h)
