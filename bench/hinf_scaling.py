@@ -17,6 +17,12 @@ relative resolution (gtol = 1e-4 gamma_opt). Times are process CPU seconds
 the CPU times are the comparable ones. Target: ours no slower than SB10AD at
 every size, under 3 s at order 160.
 
+Column ``bound``: the frequency lower bound that no controller beats
+(``hinf._frequency_lower_bound``: the parts of z and w out of the controller's
+reach); an SB10AD optimum below it is marked ``<bound``: on the order-160 plant
+SB10AD reports 263.5 while every controller has norm >= 330.749 (its own
+controller there achieves 361.1, AB13DD), ours 330.766.
+
 Run: ``.venv/bin/python bench/hinf_scaling.py`` (also from ``bench/run.py``).
 """
 
@@ -112,15 +118,17 @@ def compare(name: str, P, n_y: int, n_u: int, repeats: int) -> dict:
     -------
     dict
         ``name``, ``order``, ``ours`` / ``sb10ad`` (gamma, cpu_s, wall_s), ``steps``, ``norm`` (our achieved
-        closed-loop norm), ``level`` (our design level).
+        closed-loop norm), ``level`` (our design level), ``bound`` (the frequency lower bound).
     """
-    from maglev_cli.synthesis.hinf import hinf_synthesis, sb10ad_optimal_gamma
+    from maglev_cli.synthesis.hinf import _frequency_lower_bound, _scale_plant, hinf_synthesis, sb10ad_optimal_gamma
 
+    bound = _frequency_lower_bound(_scale_plant(P, n_y, n_u).P, n_y, n_u, 1e-4)[0]
     r, cpu, wall = _timed(lambda: hinf_synthesis(P, n_y, n_u, "optimal"), repeats)
     start = 10.0 ** math.ceil(math.log10(r.gamma_optimal))
     g, cpu2, wall2 = _timed(
         lambda: sb10ad_optimal_gamma(P, n_y, n_u, gamma_max=start, tol=1e-4 * r.gamma_optimal), repeats)
     return {"name": name, "order": int(P.nstates), "steps": r.bisection_steps, "norm": r.closed_loop_norm,
+            "bound": bound,
             "level": r.gamma, "ours": {"gamma": r.gamma_optimal, "cpu_s": cpu, "wall_s": wall},
             "sb10ad": {"gamma": g, "cpu_s": cpu2, "wall_s": wall2}}
 
@@ -133,7 +141,8 @@ def print_table(rows: list[dict]) -> None:
     rows : list of dict
         From :func:`compare`.
     """
-    print(f"  {'problem':>10}  {'order':>5}  {'gamma_opt ours':>14}  {'SB10AD':>12}  {'rel diff':>9}  {'steps':>5}  "
+    print(f"  {'problem':>10}  {'order':>5}  {'bound':>10}  {'gamma_opt ours':>14}  {'SB10AD':>12}  {'rel diff':>9}  "
+          f"{'steps':>5}  "
           f"{'achieved norm / level':>21}  {'ours cpu s':>10}  {'SB10AD cpu s':>12}  {'ours/SB10AD':>11}  "
           f"{'wall s ours/SB10AD':>18}  {'slope':>5}")
     prev = None
@@ -142,13 +151,15 @@ def print_table(rows: list[dict]) -> None:
         slope = "-"
         if prev is not None and r["name"].startswith("random") and prev["name"].startswith("random"):
             slope = f"{math.log(o['cpu_s'] / prev['ours']['cpu_s']) / math.log(r['order'] / prev['order']):.2f}"
-        print(f"  {r['name']:>10}  {r['order']:5d}  {o['gamma']:14.7g}  {s['gamma']:12.7g}  "
+        flag = "<bound" if s["gamma"] < r["bound"] * (1 - 1e-6) else ""
+        print(f"  {r['name']:>10}  {r['order']:5d}  {r['bound']:10.6g}  {o['gamma']:14.7g}  {s['gamma']:12.7g}{flag:>6}  "
               f"{o['gamma'] / s['gamma'] - 1:9.1e}  {r['steps']:5d}  {r['norm'] / r['level']:21.6f}  "
               f"{o['cpu_s']:10.3f}  {s['cpu_s']:12.3f}  {o['cpu_s'] / s['cpu_s']:11.2f}  "
               f"{o['wall_s']:8.2f} / {s['wall_s']:7.2f}  {slope:>5}", flush=True)
         prev = r
-    print("  (ours: Riccati-condition search + assumption checks + controller at 1.01 gamma_opt + one AB13DD check; "
-          "SB10AD: job 1 from the decade above the optimum, gtol 1e-4 gamma_opt; CPU = process time, best of repeats)")
+    print("  (ours: frequency bound + Riccati-condition search + assumption checks + controller at 1.01 gamma_opt + "
+          "one AB13DD check; SB10AD: job 1 from the decade above the optimum, gtol 1e-4 gamma_opt; <bound: below the "
+          "lower bound no controller beats; CPU = process time, best of repeats)")
 
 
 def main(argv=None) -> int:

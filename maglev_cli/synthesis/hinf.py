@@ -332,6 +332,9 @@ _ZOOM_PEAKS = 3
 _ZOOM_POINTS = 66
 _ZOOM_POINTS_SMALL = 18
 _ZOOM_ROUNDS = 5
+# Above this order the frequency bound is the search's first step (a fifth of a Riccati test at order 160),
+# at or below it only after a Hamiltonian on the axis (it costs about three tests on the 9-state beam).
+_EAGER_BOUND_ORDER = 32
 
 
 def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float) -> tuple[float, float]:
@@ -431,11 +434,11 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
     steps that did not halve the bracket the next one bisects.
     """
     lower = _lower_bound(P, n_y, n_u)
-    freq_bound, _ = _frequency_lower_bound(P, n_y, n_u, tolerance)
     steps = 0
     last_why = ""
-    lo = max(lower, freq_bound * (1.0 - 1e-9))  # infeasible (or a bound: D11, frequency, sqrt(rho) of a feasible point)
+    lo = lower  # infeasible (or a bound: D11, frequency, sqrt(rho) of a feasible point)
     hi = None
+    freq_bound: float | None = None
     cap = math.inf  # sqrt(rho(X Y)) of an infeasible point: feasible by monotonicity (not yet tested)
     # (gamma, sqrt(rho) - gamma) of the two last points where X, Y exist; (gamma, gamma^2 / rho - 1) and
     # (gamma, axis^2) of the two last feasible points.
@@ -466,8 +469,19 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
                 cap = min(cap, q * (1.0 + 1e-9))
         return r.ok
 
-    if freq_bound > lower * (1.0 + 1e-9):
-        g, growth = freq_bound * (1.0 + tolerance / 2.0), 2.0
+    def frequency_bound() -> float:
+        """The frequency bound (once), raising the lower end; returns the level just above it to test next."""
+        nonlocal freq_bound, lo, lo_kind
+        if freq_bound is None:
+            freq_bound = _frequency_lower_bound(P, n_y, n_u, tolerance)[0]
+            if freq_bound * (1.0 - 1e-9) > lo:
+                lo, lo_kind = freq_bound * (1.0 - 1e-9), "bound"
+        return freq_bound * (1.0 + tolerance / 2.0)
+
+    # Up to _EAGER_BOUND_ORDER states the bound costs a few Riccati tests: computed only after a Hamiltonian on
+    # the axis (where it can be the optimum); above, it costs a fraction of one and is the first step.
+    if P.nstates > _EAGER_BOUND_ORDER and frequency_bound() > max(lower, 1e-300) * (1.0 + tolerance):
+        g, growth = frequency_bound(), 2.0
     else:
         g, growth = max(1.0, 2.0 * lower), 10.0
     while steps < max_steps:
@@ -476,6 +490,8 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
             break
         if cap < math.inf:
             g = max(cap, g * (1.0 + tolerance))
+        elif lo_kind == "axis" and freq_bound is None and frequency_bound() > g * (1.0 + tolerance):
+            g, growth = frequency_bound(), 2.0
         else:
             # From the frequency bound: 2, 4, 10, 10, ... times the last level
             g *= growth
@@ -490,6 +506,9 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
     stalls = 0
     while math.log(hi / lo) > tolerance and steps < max_steps:
         steps += 1
+        if lo_kind == "axis" and freq_bound is None and lo * (1.0 + tolerance) < frequency_bound() < hi:
+            evaluate(frequency_bound())  # the bound raised the lower end: just above it is often the optimum
+            continue
         use_cap = lo < cap < hi
         t_lo, t_hi = math.log(lo), math.log(cap if use_cap else hi)
         w = math.log(hi / lo)
