@@ -6,8 +6,11 @@ search, which judges a level by the closed loop's stability and can stop at a
 wrong value. The optimal level is found here from the Riccati existence
 conditions alone (stabilizing X, Y >= 0, rho(X Y) < gamma^2, for the general
 D11 case, :func:`_riccati_conditions`): no controller and no norm per
-candidate, a monotone test, and a secant on ``gamma^2 / rho(X Y)`` that needs
-5-10 candidates where a bisection needs 15-20 (:func:`_optimal_gamma`). Why
+candidate, a monotone test, started from a frequency lower bound that no
+controller beats (:func:`_frequency_lower_bound`, the optimum itself when the
+existence of X or Y limits it) and bracketed from both sides by sqrt(rho(X Y)),
+with secant steps: 1-10 candidates where a bisection needs 15-20
+(:func:`_optimal_gamma`). Why
 our own Riccati code: SB10FD/SB10QD do not return X and Y, and scipy's
 ``solve_continuous_are`` works on a larger pencil and does not report the
 stable subspace's conditioning. The design itself is made slightly above the
