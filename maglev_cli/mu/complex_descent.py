@@ -49,7 +49,7 @@ SUBSPACE_MIN = 32
 _RTOL = 1e-5
 _MAX_STEPS = 6
 # degree of the Chebyshev filter of a subspace step (see SubspaceGramObjective._filter)
-_DEGREE = 4
+_DEGREE = 3
 # The descent's settings for many blocks (those of upper.complex_upper before this
 # module: from the Osborne start the first two temperatures only cost steps, at most
 # 30 quasi-Newton steps per stage, a per-step stopping test of at least 1e-4; the
@@ -214,8 +214,8 @@ class SubspaceGramObjective:
         The eigenvalues of H in [0, b] (b: the smallest Ritz value, at most lambda_k) are
         kept within [-1, 1] and those above grow like T_m (Zhou and Saad 2007,
         Chebyshev-filtered subspace iteration): at a flat top spectrum (lambda_{k+1} /
-        lambda_1 = 0.7 at 64 blocks) degree 4 gains a factor 70 per step where a power
-        step gains 4.
+        lambda_1 = 0.7 at 64 blocks) degree 3 gains a factor 20 per step where a power
+        step gains 3 (degree 3 against 2, 4 and 6: the fastest at 64 blocks, bench/mu_blocks.py).
         """
         c = 2.0 / np.maximum(b, 1e-300)[:, None, None]
         Y0, Y1 = X, c * HX - X
