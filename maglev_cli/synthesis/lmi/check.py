@@ -306,9 +306,11 @@ def _mixed_bounds(M_rp, rp: BlockStructure, omega: np.ndarray,
         extra = np.setdiff1d(band, omega)
         w_all = np.concatenate([omega, extra])
         v_all = np.concatenate([lower, mu_bounds(M_rp(extra), rp, mixed=False).lower]) if extra.size else lower
-        w2, _ = refine_peaks(lambda w: mu_bounds(M_rp(w), rp, mixed=False).lower, w_all, v_all, rounds=4, tol=1e-4)
-        # the points added around the lower bound's peaks, and the band's points at those peaks
-        new = np.union1d(np.setdiff1d(w2, w_all), extra[v_all[omega.size:] >= 0.99 * v_all.max()])
+        w2, v2 = refine_peaks(lambda w: mu_bounds(M_rp(w), rp, mixed=False).lower, w_all, v_all, rounds=4, tol=1e-4)
+        # the mixed bounds where the lower bound comes within 1 % of its peak (the points that can set the
+        # peak: the band's edges), on the band's points and those refine_peaks added
+        top = v2 >= 0.99 * v2.max()
+        new = np.setdiff1d(w2[top], omega)
         if new.size:
             more = mu_bounds(M_rp(new), rp, omega=new)
             omega = np.concatenate([omega, new])

@@ -313,11 +313,13 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
     # iterations at 1.03; at zeta = 1e-5, where the minimization's value is a few per cent low, r = 0.03 needed
     # 1.10 of it), so the level is raised (margin x2, x3, x5, x10) before giving up; the certified gamma is the
     # level that succeeded.
-    # Beyond those, levels 1.2 to 3 times the minimization's value: at the spindle's zeta = 1e-5 with r = 0.005 and
+    # Beyond those, levels 1.2 to 6 times the minimization's value: at the spindle's zeta = 1e-5 with r = 0.005 and
     # 0.01 the (regularized) minimization ends at half the level the design solves reach; the first level that
     # succeeds there is then lowered by bisection (3 design solves), and gamma_opt is not reported (NaN: the
     # minimization's value is no optimum, and the failing levels prove nothing).
-    factors = [1.0 + gamma_margin * k for k in (1.0, 2.0, 3.0, 5.0, 10.0)] + [1.2, 1.5, 2.0, 3.0]
+    # 4 and 6: one run of r = 0.01 at zeta = 1e-5 ended its even half's minimization at 16.0, a third of the level
+    # (about 50) its design solves reach; the results vary from run to run with where the solver stops.
+    factors = [1.0 + gamma_margin * k for k in (1.0, 2.0, 3.0, 5.0, 10.0)] + [1.2, 1.5, 2.0, 3.0, 4.0, 6.0]
     undershot = False
     for i, fac in enumerate(factors):
         gamma_d = gamma_opt * fac
