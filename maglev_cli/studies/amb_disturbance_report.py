@@ -127,18 +127,23 @@ def _speed_figure(studies: dict, dpi: int) -> str:
 
 
 def _table(studies: dict) -> str:
-    headers = ["design", "method", "r", "gamma", "gamma_opt", "norm at delta = 0", "worst norm, constant delta",
-               "RP mu at gamma (upper / lower)", "max sigma(S) in band", "band share below nominal",
+    headers = ["design", "method", "r", "zeta", "gamma", "gamma_opt", "norm at delta = 0", "worst norm, constant delta",
+               "RP mu at gamma (upper / lower)", "re-check at check_zeta: zeta, worst norm, RP mu (upper / lower)",
+               "max sigma(S) in band", "band share below nominal",
                "drift peak g_r1 [um]", "||W_T T||", "RS margin", "speed small gain", "speed mu",
                "stable 0-max rpm", "LMI solve [s]"]
     rows = []
     for name, st in studies.items():
         a = st["_attrs"]
         mu_u, mu_l = a.get("rp_mu_upper"), a.get("rp_mu_lower")
+        # the design re-checked at another filter damping (the spindle: solved at 1e-5, re-checked at 1e-3)
+        recheck = None if a.get("check_zeta") is None else (
+            f"{float(a['check_zeta']):g}, {float(a['check_zeta_worst_grid_norm']):.5g}, "
+            f"{float(a['check_zeta_rp_mu_upper']):.4g} / {float(a['check_zeta_rp_mu_lower']):.4g}")
         rows.append([
-            name, a.get("method"), a.get("r"), a.get("gamma"), a.get("gamma_optimal"), a.get("closed_loop_norm"),
-            a.get("worst_grid_norm"),
-            None if mu_u is None else f"{float(mu_u):.4g} / {float(mu_l):.4g}",
+            name, a.get("method"), a.get("r"), a.get("zeta"), a.get("gamma"), a.get("gamma_optimal"),
+            a.get("closed_loop_norm"), a.get("worst_grid_norm"),
+            None if mu_u is None else f"{float(mu_u):.4g} / {float(mu_l):.4g}", recheck,
             st.get("band_sigma_S_max"), st.get("band_fraction_below_nominal"),
             None if "drift_peak" not in st else 1e6 * float(st["drift_peak"]),
             st.get("wt_T_peak"), st.get("rs_margin"), st.get("speed_small_gain_peak"), st.get("speed_mu_upper_peak"),
