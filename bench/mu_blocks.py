@@ -17,6 +17,20 @@ upper bound, up to 16 blocks (dkpy is installed by ``make bench``; an error line
 it is missing).
 python-control has no mu routine.
 
+``--diagnose K`` tells at the K widest-gap frequencies of each size whether the gap
+is the upper or the lower bound's: it recomputes the D-scaled bound independently
+(up to 16 blocks the certified LMI of :mod:`maglev_cli.mu.lmi_bound`, cvxpy; above,
+a long five-stage descent on the full eigendecomposition, since one 64x64 LMI takes
+minutes) and the lower bound by a multi-start ascent of ``rho(M Q)`` over diagonal
+unitary ``Q`` (scipy BFGS on the phases, ``--starts`` random starts; mu of complex
+scalar blocks is the maximum of ``rho(M Q)``, Doyle 1982).  Measured (seed 17, 300
+frequencies): at 16 blocks the LMI bound equals the upper bound to 1e-5 and 200
+starts find no better lower bound at the six widest gaps (3 to 4.4 %); at 64 blocks
+the long descent lowers the upper bound by at most 9e-4 (relative) and 30 starts find
+nothing above the lower bound at the two widest gaps (6.1, 5.7 %): the gap there is
+that of the D-scaled bound itself (its top singular value is double at the optimum),
+no better descent or power iteration closes it.
+
 Timings on this shared 2-core machine vary with the load of other processes:
 compare the numbers of one run.
 """
@@ -83,8 +97,62 @@ def dkpy_compare(M, res, n: int, timeout_s: float):
     return r["time_s"] / sub.size, float(np.nanmax(rel)), float(np.nanmin((r["mu"] - res.upper[sub]) / res.upper[sub]))
 
 
+def _rho_ascent(A: np.ndarray, starts: int, seed: int = 0) -> float:
+    """Largest rho(A Q) over diagonal unitary Q found by BFGS on the phases from random starts."""
+    from scipy.optimize import minimize
+
+    def neg(th):
+        q = np.exp(1j * th)
+        lam, V = np.linalg.eig(A * q[None, :])
+        k = int(np.argmax(np.abs(lam)))
+        y = np.linalg.inv(V)[k, :]  # left eigenvector row, y^H normalization: y @ V[:, k] = 1
+        x = V[:, k]
+        dlam = (y @ A) * (1j * q * x)  # d lambda / d theta_j
+        return -abs(lam[k]), -np.real(np.conj(lam[k]) * dlam) / max(abs(lam[k]), 1e-300)
+
+    rng = np.random.default_rng(seed)
+    best = 0.0
+    for _ in range(starts):
+        r = minimize(neg, rng.uniform(0, 2 * np.pi, A.shape[1]), jac=True, method="BFGS", options={"maxiter": 1000})
+        best = max(best, -float(r.fun))
+    return best
+
+
+def diagnose(M, st, res, k: int, starts: int) -> list[dict]:
+    """At the k widest-gap frequencies: an independent D-scaled bound and a multi-start lower bound."""
+    from maglev_cli.mu.common import TEMPERATURES, Layout
+    from maglev_cli.mu.descent import bfgs_stages
+    from maglev_cli.mu.lmi_bound import lmi_mixed_upper
+    from maglev_cli.mu.upper import _complex_objective_gram, _osborne
+
+    n = M.shape[0]
+    rows = []
+    for f in np.argsort(res.gap)[::-1][:k]:
+        w0 = time.perf_counter()
+        if n <= 16:
+            ref, how = lmi_mixed_upper(M[:, :, f], st, lo=float(res.lower[f]), hi=float(res.upper[f]) * 1.001,
+                                       rtol=1e-5), "LMI"
+        else:
+            lay = Layout(st)
+            Mf = np.ascontiguousarray(M[:, :, f][None])
+            free = np.ones(lay.nb, bool)
+            free[-1] = False
+            _, best = bfgs_stages(lambda idx, q, t: _complex_objective_gram(Mf[idx], lay, q, t), _osborne(Mf, lay),
+                                  free, 1e-10, 1000, 2.0, temperatures=TEMPERATURES + (1e-6,))
+            ref, how = float(np.sqrt(np.exp(best[0]))), "long descent"
+        lo = _rho_ascent(M[:, :, f], starts)
+        row = {"f": int(f), "upper": float(res.upper[f]), "lower": float(res.lower[f]), "ref_upper": ref,
+               "ref_lower": lo, "how": how}
+        print(f"         f={f:3d} gap {100 * res.gap[f]:5.2f}%: upper {res.upper[f]:.6g}, {how} {ref:.6g} "
+              f"({(ref - res.upper[f]) / res.upper[f]:+.1e}); lower {res.lower[f]:.6g}, best of {starts} rho(MQ) "
+              f"ascents {lo:.6g} ({(lo - res.lower[f]) / res.lower[f]:+.1e}) [{time.perf_counter() - w0:.0f} s]",
+              flush=True)
+        rows.append(row)
+    return rows
+
+
 def run(blocks=(4, 16, 64), n_freq: int = 300, repeats: int = 1, dkpy: int = 0, timeout_s: float = 240.0,
-        dkpy_max_blocks: int = 16) -> dict:
+        dkpy_max_blocks: int = 16, diagnose_k: int = 0, starts: int = 30) -> dict:
     """Measure every size; print one line each and the slopes; return the numbers.
 
     dkpy runs only up to ``dkpy_max_blocks`` blocks: one cvxpy LMI bisection of a 64x64
@@ -111,6 +179,8 @@ def run(blocks=(4, 16, 64), n_freq: int = 300, repeats: int = 1, dkpy: int = 0, 
                       f"({r[0] * n_freq:.1f} s for {n_freq}); relative difference to maglev's upper bound "
                       f"max {r[1]:.1e}, most negative {r[2]:.1e}", flush=True)
                 row.update(dkpy_s_per_freq=r[0], dkpy_max_rel_diff=r[1])
+        if diagnose_k:
+            row["diagnose"] = diagnose(M, st, res, diagnose_k, starts)
         out["sizes"].append(row)
     if len(blocks) > 1:
         walls = [r["wall_s"] for r in out["sizes"]]
@@ -127,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=1, help="timed runs per size (best is reported)")
     ap.add_argument("--dkpy", type=int, default=0, help="also run dkpy's LMI bound on this many frequencies")
     ap.add_argument("--profile", type=int, default=None, help="cProfile mu_bounds for this number of blocks")
+    ap.add_argument("--diagnose", type=int, default=0,
+                    help="at this many widest-gap frequencies: independent upper bound and multi-start lower bound")
+    ap.add_argument("--starts", type=int, default=30, help="random starts of the rho(M Q) ascent of --diagnose")
     args = ap.parse_args(argv)
     if args.profile:
         import cProfile
@@ -137,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         prof.runcall(mu_bounds, M, st, omega=omega)
         pstats.Stats(prof).sort_stats("tottime").print_stats(25)
         return 0
-    run(tuple(args.blocks), args.freq, args.repeats, args.dkpy)
+    run(tuple(args.blocks), args.freq, args.repeats, args.dkpy, diagnose_k=args.diagnose, starts=args.starts)
     return 0
 
 

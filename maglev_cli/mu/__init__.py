@@ -2,6 +2,7 @@
 
 - :mod:`~maglev_cli.mu.bounds`: :func:`mu_bounds`, the entry point (upper and lower bound, gap, scalings);
 - :mod:`~maglev_cli.mu.upper`: complex D and mixed D,G upper bounds (vectorized descent);
+- :mod:`~maglev_cli.mu.complex_descent`: the complex D bound with many blocks (objective from a tracked subspace);
 - :mod:`~maglev_cli.mu.lower`: power-iteration lower bounds (complex and mixed);
 - :mod:`~maglev_cli.mu.real`: the real-block certificates of the lower bound;
 - :mod:`~maglev_cli.mu.shapes`: full D/G blocks for repeated scalars;

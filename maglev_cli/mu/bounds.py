@@ -27,12 +27,15 @@ The result still reports one scalar per block (see ``MuBoundsResult``).
 
 Structures with many blocks (``common.MANY_BLOCKS``, 8, and no repeated scalar)
 take settings for large matrices, where the O(n^3) decompositions and not Python
-overhead are the cost: the complex descent on the Gram matrix with a shorter
-schedule and a per-step test of 1e-4 (:mod:`.mu_upper`), and a lower bound
-certified from the power iteration's tracked eigenpair, one random restart and
-grid continuation (:mod:`.mu_lower`).  64 blocks on 300 frequencies
-(``bench/mu_blocks.py``): a quarter of the time, the upper bound within 1e-3 of the
-five-stage descent's.
+overhead are the cost: the complex descent (:mod:`.complex_descent`) with a shorter
+schedule and a per-step test of 1e-4, its objective from a per-frequency subspace of
+the top eigenvectors of ``A^H A`` (Chebyshev-filtered subspace iteration, O(n^2 k) per
+evaluation instead of a full O(n^3) eigendecomposition, from 32 rows on), the bound an
+exact SVD at the returned D; and a lower bound certified from the power iteration's
+tracked eigenpair, refined by grid continuation only (:mod:`.mu_lower`).  64 blocks
+on 300 frequencies (``bench/mu_blocks.py``): half the time of the full-eigh descent,
+the upper bound within 7e-4 of it; the gap left (up to 6 %) is that of the D-scaled
+bound itself (``bench/mu_blocks.py --diagnose``).
 
 Why our own code: python-control has no mu; the Python packages that do (for
 example dkpy) solve one cvxpy LMI per frequency, far too slow for dense grids
