@@ -41,7 +41,8 @@ def test_hessian_matches_central_differences_of_the_gradient(t):
     f1, g1, ex1 = mu_upper._mixed_objective(M, lay, p, t)
     np.testing.assert_allclose(f, f1, rtol=1e-12)
     np.testing.assert_allclose(ex, ex1, rtol=1e-12)
-    used = np.r_[np.ones(lay.nb, bool), lay.is_real]  # g of complex blocks is not a parameter
+    # the descent's parameters: x of all blocks but the last (d = 1 there), g of the real blocks
+    used = np.r_[np.arange(lay.nb) < lay.nb - 1, lay.is_real]
     np.testing.assert_allclose(g[:, used], g1[:, used], rtol=1e-9, atol=1e-10 * np.abs(g1).max())
     h = 1e-5 * max(t, 1e-2)
     Hfd = np.empty_like(H)

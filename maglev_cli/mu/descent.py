@@ -320,7 +320,14 @@ def newton_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATU
             if act.size == 0:
                 break
             gi = g[act][:, fr]
-            mu, U = np.linalg.eigh(H[act][:, fr[:, None], fr[None, :]])
+            Hi = H[act][:, fr[:, None], fr[None, :]]
+            # a row whose derivatives overflowed (scalings at their clip limits) keeps its best point
+            fin = np.isfinite(gi).all(axis=1) & np.isfinite(Hi).all(axis=(1, 2))
+            if not fin.all():
+                act, gi, Hi = act[fin], gi[fin], Hi[fin]
+                if act.size == 0:
+                    break
+            mu, U = np.linalg.eigh(Hi)
             mu = np.abs(mu)
             mu = np.maximum(mu, 1e-10 * mu[:, -1:] + 1e-300)
             d = -np.einsum("aij,aj->ai", U, np.einsum("aji,aj->ai", U, gi) / mu)

@@ -341,7 +341,8 @@ def _mixed_objective_hess(M, lay, p, t):
     -------
     f, grad, exact, hess : ndarray
         Smoothed value (A,), gradient (A, 2 nb), exact lambda_max (A,) and Hessian
-        (A, 2 nb, 2 nb).
+        (A, 2 nb, 2 nb), in the descent's parameters only: the entries of the last
+        block's x and of complex blocks' g are 0.
     """
     # (batched matrix products rather than many-operand einsums: those run as unblocked
     # loops, ten times slower at the ball's sizes)
@@ -364,34 +365,43 @@ def _mixed_objective_hess(M, lay, p, t):
     P = Ms @ V  # (A, nz, n)
     S = P - 1j * (_ct(G) @ V)
     Sw = S * w[:, None, :]
-    # Y_j = M' diag(Ew_j) V and R_j = dM'/dx_j V, (A, nb, nz, n)
-    Y = (Ms[:, None, :, :] * lay.Ew.T[None, :, None, :]) @ V[:, None]
-    R = lay.Ez.T[None, :, :, None] * P[:, None] - Y
+    # Only the parameters of the descent: x of every block but the last (whose d stays 1)
+    # and g of the real blocks; the other entries of grad and hess are returned as 0.
+    xb, gb = np.arange(nb - 1), np.flatnonzero(lay.is_real)
+    kx = xb.size
+    Ez, Ew, Eg = lay.Ez[:, xb], lay.Ew[:, xb], Es[:, gb]
+    # Y_j = M' diag(Ew_j) V and R_j = dM'/dx_j V, (A, kx, nz, n)
+    Y = (Ms[:, None, :, :] * Ew.T[None, :, None, :]) @ V[:, None]
+    R = Ez.T[None, :, :, None] * P[:, None] - Y
     Cx = _ct(R) @ S[:, None]
     Cx = Cx + _ct(Cx)
     Vw = np.conj(V[:, sw, :])  # (A, np, n) at the real positions
-    B = _ct(Es.T[None, :, :, None] * V[:, None, sw, :]) @ P[:, None, sz, :]
+    B = _ct(Eg.T[None, :, :, None] * V[:, None, sw, :]) @ P[:, None, sz, :]
     Cg = 1j * (B - _ct(B))
-    C = np.concatenate([Cx, Cg], axis=1).reshape(A, 2 * nb, n * n)
+    k = kx + gb.size
+    C = np.concatenate([Cx, Cg], axis=1).reshape(A, k, n * n)
     dg = np.arange(n) * (n + 1)
-    grad = np.einsum("ak,ajk->aj", w, C[:, :, dg].real)
+    gsub = np.einsum("ak,ajk->aj", w, C[:, :, dg].real)
     d = np.abs(lam[:, :, None] - lam[:, None, :]) / t
     whi = np.maximum(w[:, :, None], w[:, None, :])
     xi = whi / t * np.where(d > 1e-8, -np.expm1(-d) / np.where(d > 1e-8, d, 1.0), 1.0 - 0.5 * d)
-    hess = ((C * xi.reshape(A, 1, n * n)) @ _ct(C)).real - grad[:, :, None] * grad[:, None, :] / t
-    tmp = (np.conj(Y) * Sw[:, None]).sum(axis=-1)  # (A, nb(j), nz)
-    Phi = np.swapaxes(tmp @ lay.Ez, 1, 2)  # Phi[i, j]: z in block i, Y_j
-    psi = (np.conj(P) * Sw).sum(axis=-1) @ lay.Ez
+    hsub = ((C * xi.reshape(A, 1, n * n)) @ _ct(C)).real - gsub[:, :, None] * gsub[:, None, :] / t
+    tmp = (np.conj(Y) * Sw[:, None]).sum(axis=-1)  # (A, kx(j), nz)
+    Phi = np.swapaxes(tmp @ Ez, 1, 2)  # Phi[i, j]: z in block i, Y_j
+    psi = (np.conj(P) * Sw).sum(axis=-1) @ Ez
     chi = tmp.sum(axis=-1)
     T = 2.0 * (-(Phi + np.swapaxes(Phi, 1, 2)).real)
-    idx = np.arange(nb)
-    T[:, idx, idx] += 2.0 * (psi + chi).real
-    Rf = R.reshape(A, nb, -1)
-    T += 2.0 * ((np.conj(R) * w[:, None, None, :]).reshape(A, nb, -1) @ np.swapaxes(Rf, 1, 2)).real
-    Xg = -2.0 * ((R[:, :, sz, :] * (Vw * w[:, None, :])[:, None]).sum(axis=-1) @ Es).imag
-    hess[:, :nb, :nb] += T
-    hess[:, :nb, nb:] += Xg
-    hess[:, nb:, :nb] += np.swapaxes(Xg, 1, 2)
+    T[:, np.arange(kx), np.arange(kx)] += 2.0 * (psi + chi).real
+    T += 2.0 * ((np.conj(R) * w[:, None, None, :]).reshape(A, kx, -1) @ np.swapaxes(R.reshape(A, kx, -1), 1, 2)).real
+    Xg = -2.0 * ((R[:, :, sz, :] * (Vw * w[:, None, :])[:, None]).sum(axis=-1) @ Eg).imag
+    hsub[:, :kx, :kx] += T
+    hsub[:, :kx, kx:] += Xg
+    hsub[:, kx:, :kx] += np.swapaxes(Xg, 1, 2)
+    cols = np.r_[xb, nb + gb]
+    grad = np.zeros((A, 2 * nb))
+    grad[:, cols] = gsub
+    hess = np.zeros((A, 2 * nb, 2 * nb))
+    hess[:, cols[:, None], cols[None, :]] = hsub
     return f, grad, top, hess
 
 
