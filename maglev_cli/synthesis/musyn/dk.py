@@ -293,6 +293,10 @@ EXTRAPOLATION = (1.0, 2.0)
 """Steps beta of the extrapolated D data ``log d + beta (log d - log D_base)`` tried besides the data (beta 0)."""
 AUTO_CANDIDATE_ORDERS = (3, 4, 5)
 """With ``d_order: auto``: uniform orders tried besides the block-wise choice (each with every beta)."""
+AUTO_CANDIDATE_MAX_BLOCKS = 2
+"""The uniform-order candidates only for at most this many fitted blocks. Measured: on specs/amb_axis.yaml (3)
+and specs/ball.yaml (4) they never won and cost 7-8 s CPU per design (+33-46 %); the block-wise automatic order
+already searches each block's order there."""
 
 
 def _best_candidate(gp: GeneralizedPlant, k_step, v: VerificationResult, data, fit, h, fit_base, variant):
@@ -307,10 +311,11 @@ def _best_candidate(gp: GeneralizedPlant, k_step, v: VerificationResult, data, f
       K step used a dynamic fit ``D_base``: D-K is a coordinate descent whose D moves little per iteration
       (the near-optimal closed loop is flat, so the new optimal D sits close to the one it was designed with);
       continuing along the move took the distillation path from 1.0329 to 1.0236 after 3 iterations;
-    - with ``d_order: auto``, the uniform orders AUTO_CANDIDATE_ORDERS: the block-wise automatic order compares
+    - with ``d_order: auto`` and at most AUTO_CANDIDATE_MAX_BLOCKS fitted blocks, the uniform orders
+      AUTO_CANDIDATE_ORDERS: the block-wise automatic order compares
       orders one block at a time, and a higher order than the fit error asks for often gives the lower gamma
-      (orders 3, 4, 5 with beta 0, 1, 2: 1.0186 after 3 iterations and 0.9968 after 10, where the book's
-      order-4 path has 1.0207 and 0.9976).
+      (orders 3, 4, 5 with beta 0, 1, 2: 1.0185 after 3 iterations and 0.9980 within 10, where the book's
+      order-4 path has 1.0207 and 0.9976; with d_order 4, extrapolation only: 1.0237 and 1.0168).
 
     A candidate of higher total order than ``fit`` must lower gamma by MU_COST_TOLERANCE (1 %), the automatic
     order's own rule; one of equal or lower order wins on any decrease. A candidate whose fit or K step fails
@@ -353,7 +358,7 @@ def _best_candidate(gp: GeneralizedPlant, k_step, v: VerificationResult, data, f
         base_log = np.log(np.array([f.magnitude(v.omega) for f in fit_base.fits]))
         betas += list(EXTRAPOLATION)
     orders_list = [None]  # None: the orders of ``fit``
-    if variant == "auto":
+    if variant == "auto" and n_fit <= AUTO_CANDIDATE_MAX_BLOCKS:
         orders_list += [[k] * n_fit for k in AUTO_CANDIDATE_ORDERS]
     weight = _fit_weight(v)
     best = (h.gamma, h, fit, "")
