@@ -313,13 +313,14 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
     # iterations at 1.03; at zeta = 1e-5, where the minimization's value is a few per cent low, r = 0.03 needed
     # 1.10 of it), so the level is raised (margin x2, x3, x5, x10) before giving up; the certified gamma is the
     # level that succeeded.
-    # Beyond those, levels 1.2 to 6 times the minimization's value: at the spindle's zeta = 1e-5 with r = 0.005 and
+    # Beyond those, levels 1.2 to 20 times the minimization's value: at the spindle's zeta = 1e-5 with r = 0.005 and
     # 0.01 the (regularized) minimization ends at half the level the design solves reach; the first level that
     # succeeds there is then lowered by bisection (3 design solves), and gamma_opt is not reported (NaN: the
     # minimization's value is no optimum, and the failing levels prove nothing).
-    # 4 and 6: one run of r = 0.01 at zeta = 1e-5 ended its even half's minimization at 16.0, a third of the level
-    # (about 50) its design solves reach; the results vary from run to run with where the solver stops.
-    factors = [1.0 + gamma_margin * k for k in (1.0, 2.0, 3.0, 5.0, 10.0)] + [1.2, 1.5, 2.0, 3.0, 4.0, 6.0]
+    # 4 to 20: runs of r = 0.01 at zeta = 1e-5 ended a half's minimization at 16.0 and at 8.0, a third and a sixth
+    # of the level (about 50) its design solves reach; the results vary from run to run with where the solver stops.
+    factors = [1.0 + gamma_margin * k for k in (1.0, 2.0, 3.0, 5.0, 10.0)] + [1.2, 1.5, 2.0, 3.0, 4.0, 6.0, 9.0,
+                                                                               13.5, 20.0]
     undershot = False
     for i, fac in enumerate(factors):
         gamma_d = gamma_opt * fac
@@ -345,13 +346,21 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
     if on_face and float(form.gamma.value) > gamma_d * (1.0 + 0.5 * gamma_margin):
         # "min gamma s.t. gamma >= gamma_d" ended above gamma_d: the (inaccurate) minimization undershot and this
         # is the optimum, on the boundary; design once more at (1 + margin) times it.
+        # At zeta = 1e-5 (r = 0.01, one run in three) the solve at 1.01 times it failed numerically on both
+        # Clarabel runs: the raised levels follow, and when every one fails the face point itself is kept (its
+        # LMIs held when it was accepted and are re-evaluated below; the certified level is its gamma).
         gamma_opt = float(form.gamma.value)
-        gamma_d = gamma_opt * (1.0 + gamma_margin)
-        form = lmi_core.formulate(sp.parts, blocks, multiplier)
-        prob = cp.Problem(cp.Minimize(form.gamma), [form.gamma >= gamma_d] +
-                          [e << -eps * np.eye(e.shape[0]) for e in form.lmis.values()])
-        solver, t2b = _solve(prob, solver_options, f"{what} (design solve at gamma = {gamma_d:.6g})")
-        t2 += t2b
+        face = (form, solver, gamma_opt)
+        for k in (1.0, 2.0, 3.0, 5.0, 10.0):
+            level = gamma_opt * (1.0 + gamma_margin * k)
+            got = _design_solve(sp, blocks, multiplier, level, eps, solver_options,
+                                f"{what} (design solve at gamma = {level:.6g})", last=False, equality=False)
+            t2 += got[2]
+            if got[0] is not None:
+                form, solver, gamma_d = got[0], got[1], max(level, float(got[0].gamma.value))
+                break
+        else:
+            form, solver, gamma_d = face
     worst = lmi_core.evaluate(form)
     _check_lmis(worst, what)
     values = lmi_core.values(form)
