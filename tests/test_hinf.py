@@ -164,8 +164,10 @@ def test_frequency_bound_is_a_lower_bound_and_the_existence_limit():
     controller (checked against the achieved AB13DD norm of two controllers, at the optimum and at 3 x it), and
     where existence limits the optimum (bench plant of order 10, seed 3: the bound peaks at omega = 0) it is
     where the Riccati conditions change: infeasible (a Hamiltonian on the axis) 0.1 % below, feasible 0.1 %
-    above. The search then needs one Riccati test (15 on the order-160 bench plant before)."""
-    from maglev_cli.synthesis.hinf import _frequency_lower_bound, _lower_bound, _riccati_conditions, _scale_plant
+    above. The search from it (used above 48 states, called directly here) then needs one Riccati test (15 on the
+    order-160 bench plant before)."""
+    from maglev_cli.synthesis.hinf import (_bounded_search, _frequency_lower_bound, _lower_bound, _riccati_conditions,
+                                           _scale_plant)
 
     P, n_y, n_u = _bench_plant(10, 3)
     sc = _scale_plant(P, n_y, n_u)
@@ -174,8 +176,9 @@ def test_frequency_bound_is_a_lower_bound_and_the_existence_limit():
     below = _riccati_conditions(sc.P, n_y, n_u, bound * 0.999, lower)
     assert not below.ok and below.kind == "axis", below.why
     assert _riccati_conditions(sc.P, n_y, n_u, bound * 1.001, lower).ok
+    g, steps, _ = _bounded_search(sc.P, n_y, n_u, 1e-4, 60)
+    assert steps == 1 and bound <= g <= bound * (1 + 1e-4)
     r = hinf_synthesis(P, n_y, n_u, "optimal")
-    assert r.bisection_steps <= 2
     assert bound <= r.gamma_optimal <= bound * (1 + 1e-4)
     assert bound <= r.closed_loop_norm
     far = hinf_synthesis(P, n_y, n_u, 3 * r.gamma_optimal)
@@ -183,20 +186,22 @@ def test_frequency_bound_is_a_lower_bound_and_the_existence_limit():
 
 
 def test_bench_plants_optimum_independent_of_the_search_path():
-    """The search (frequency bound, sqrt(rho(X Y)) bounds, secant / inverse quadratic steps) against a plain
-    bisection of the same Riccati conditions to 1e-7 on bench plants of orders 10 and 40 (rho(X Y)-, existence-
-    and indefiniteness-limited optima): within the tolerance 1e-4, never below the bisection's infeasible end."""
-    from maglev_cli.synthesis.hinf import _lower_bound, _optimal_gamma, _riccati_conditions, _scale_plant
+    """Both searches (above 48 states: frequency bound, sqrt(rho(X Y)) bounds, secant / inverse quadratic steps;
+    up to it: the earlier secant) against a plain bisection of the same Riccati conditions to 1e-7 on bench plants
+    of orders 10 and 40 (rho(X Y)-, existence- and indefiniteness-limited optima): within the tolerance 1e-4,
+    never below the bisection's infeasible end."""
+    from maglev_cli.synthesis.hinf import _bounded_search, _lower_bound, _riccati_conditions, _scale_plant, _secant_search
 
     for order, seed in ((10, 10), (10, 1), (10, 3), (40, 3)):
         P, n_y, n_u = _bench_plant(order, seed)
         sc = _scale_plant(P, n_y, n_u)
         lower = _lower_bound(P, n_y, n_u)
-        g, steps, _ = _optimal_gamma(sc.P, n_y, n_u, 1e-4, 60)
         lo, hi = 1.0, 1e4
         assert not _riccati_conditions(sc.P, n_y, n_u, lo, lower).ok and _riccati_conditions(sc.P, n_y, n_u, hi, lower).ok
         while hi / lo - 1 > 1e-7:
             mid = np.sqrt(lo * hi)
             lo, hi = (lo, mid) if _riccati_conditions(sc.P, n_y, n_u, mid, lower).ok else (mid, hi)
-        assert lo <= g <= hi * (1 + 1e-4), (order, seed, g, lo)
-        assert steps <= 12, (order, seed, steps)
+        for search in (_bounded_search, _secant_search):
+            g, steps, _ = search(sc.P, n_y, n_u, 1e-4, 60)
+            assert lo <= g <= hi * (1 + 1e-4), (search.__name__, order, seed, g, lo)
+            assert steps <= 14, (search.__name__, order, seed, steps)

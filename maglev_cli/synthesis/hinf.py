@@ -335,9 +335,12 @@ _ZOOM_PEAKS = 3
 _ZOOM_POINTS = 66
 _ZOOM_POINTS_SMALL = 18
 _ZOOM_ROUNDS = 5
-# Above this order the frequency bound is the search's first step (a fifth of a Riccati test at order 160),
-# at or below it only after a Hamiltonian on the axis (it costs about three tests on the 9-state beam).
-_EAGER_BOUND_ORDER = 32
+# Above this order :func:`_bounded_search` (frequency bound, two-sided sqrt(rho) bounds), at or below it the earlier
+# :func:`_secant_search`, which the beam's, ball's and stage's problems (at most 31 states) keep: the ball's
+# initial channel scaling is a Nelder-Mead search over coarse (2 %) optimal gammas, whose path follows every change
+# of the values it is shown (its D-K mu went from 0.80 to 1.25 with the new search's values, each within the
+# tolerance), and small problems take milliseconds either way.
+_BOUNDED_SEARCH_ORDER = 48
 
 
 def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float) -> tuple[float, float]:
@@ -421,8 +424,8 @@ def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: floa
     return float(vals[i]), float(omega[i])
 
 
-def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
-    """Smallest gamma meeting the Riccati conditions, to ``tolerance`` relative: (gamma_opt, steps, why).
+def _bounded_search(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
+    """The search above ``_BOUNDED_SEARCH_ORDER`` states: (gamma_opt, steps, why), to ``tolerance`` relative.
 
     A bracket [lo, hi] on log(gamma), hi always feasible, started from the frequency bound
     (:func:`_frequency_lower_bound`, the optimum when the existence of X or Y limits it: one test then).
@@ -481,9 +484,8 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
                 lo, lo_kind = freq_bound * (1.0 - 1e-9), "bound"
         return freq_bound * (1.0 + tolerance / 2.0)
 
-    # Up to _EAGER_BOUND_ORDER states the bound costs a few Riccati tests: computed only after a Hamiltonian on
-    # the axis (where it can be the optimum); above, it costs a fraction of one and is the first step.
-    if P.nstates > _EAGER_BOUND_ORDER and frequency_bound() > max(lower, 1e-300) * (1.0 + tolerance):
+    # The bound costs a fraction of a Riccati test at order 160 (a fifth), and is the first candidate.
+    if frequency_bound() > max(lower, 1e-300) * (1.0 + tolerance):
         g, growth = frequency_bound(), 2.0
     else:
         g, growth = max(1.0, 2.0 * lower), 10.0
@@ -493,8 +495,6 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
             break
         if cap < math.inf:
             g = max(cap, g * (1.0 + tolerance))
-        elif lo_kind == "axis" and freq_bound is None and frequency_bound() > g * (1.0 + tolerance):
-            g, growth = frequency_bound(), 2.0
         else:
             # From the frequency bound: 2, 4, 10, 10, ... times the last level
             g *= growth
@@ -509,9 +509,6 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
     stalls = 0
     while math.log(hi / lo) > tolerance and steps < max_steps:
         steps += 1
-        if lo_kind == "axis" and freq_bound is None and lo * (1.0 + tolerance) < frequency_bound() < hi:
-            evaluate(frequency_bound())  # the bound raised the lower end: just above it is often the optimum
-            continue
         use_cap = lo < cap < hi
         t_lo, t_hi = math.log(lo), math.log(cap if use_cap else hi)
         w = math.log(hi / lo)
@@ -552,6 +549,114 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
             "raise max_bisection_steps or gamma_tolerance"
         )
     return hi, steps, last_why
+
+
+def _secant_search(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
+    """The search up to ``_BOUNDED_SEARCH_ORDER`` states (as before issue 17): (gamma_opt, steps, why).
+
+    A bracket [lo, hi] on log(gamma), hi always feasible. Two facts shrink it faster than plain bisection:
+    X(gamma) and Y(gamma) do not increase with gamma, so a feasible gamma with rho(X Y) = r proves
+    gamma_opt >= sqrt(r) (a lower end for free); and gamma^2 / rho(X Y) is smooth and nearly linear
+    in gamma where X and Y exist, so a secant on it (the last infeasible and feasible points, or an
+    extrapolation from the two last feasible ones) replaces most bisection steps; where the optimum is
+    where X or Y ceases to exist, the same on the squared distance of the Hamiltonian's eigenvalues
+    from the axis.
+    Candidates stay inside the bracket and at least a third of the tolerance from its ends; after two
+    steps that did not halve the bracket the next one bisects.
+    """
+    lower = _lower_bound(P, n_y, n_u)
+    steps = 0
+    last_why = ""
+    lo = lower  # infeasible (or the D11 bound, or proved below the optimum)
+    hi = None
+    # (gamma, gamma^2 / rho(X Y) - 1) of the last infeasible point where X, Y exist (< 0), of the last
+    # feasible point (> 0) and of the feasible one before it.
+    inf_pt: tuple[float, float] | None = None
+    feas_pt: tuple[float, float] | None = None
+    feas_prev: tuple[float, float] | None = None
+    # (gamma, axis^2) of the two last feasible points: the Hamiltonian eigenvalue nearest the axis reaches it
+    # like sqrt(gamma - gamma_X), so axis^2 is nearly linear in gamma where existence limits the optimum.
+    axis_pts: list[tuple[float, float]] = []
+    # What the lower end is: "ratio" (X, Y exist, rho(X Y) too large), "exist" (X or Y does not exist or is
+    # indefinite: no smooth model across it) or "bound" (sqrt(rho) of a feasible point, the D11 bound).
+    lo_kind = "bound"
+
+    def evaluate(g: float) -> bool:
+        nonlocal lo, hi, inf_pt, feas_pt, feas_prev, last_why, lo_kind
+        r = _riccati_conditions(P, n_y, n_u, g, lower)
+        if r.ok:
+            hi = g
+            axis_pts[:] = axis_pts[-1:] + [(g, r.axis**2)]
+            if r.ratio > 0:
+                feas_prev, feas_pt = feas_pt, (g, 1.0 / r.ratio - 1.0)
+                bound = math.sqrt(r.ratio) * g * (1.0 - 1e-9)
+                if bound > lo:
+                    lo, lo_kind = bound, "bound"
+        else:
+            last_why = r.why
+            if g > lo:
+                lo, lo_kind = g, ("ratio" if r.ratio else "exist")
+            if r.ratio:
+                inf_pt = (g, 1.0 / r.ratio - 1.0)
+        return r.ok
+
+    g = max(1.0, 2.0 * lower)
+    while steps < max_steps:
+        steps += 1
+        if evaluate(g):
+            break
+        g *= 10.0
+    if hi is None:
+        raise SynthesisError(
+            f"no achievable gamma up to {g / 10.0:.3g} within {max_steps} steps (last failure: {last_why}); "
+            "check the weights and the interconnection"
+        )
+    if lo <= 0.0:
+        lo = hi / 1e6
+    stalls = 0
+    while math.log(hi / lo) > tolerance and steps < max_steps:
+        steps += 1
+        t_lo, t_hi = math.log(lo), math.log(hi)
+        w = t_hi - t_lo
+        t = 0.5 * (t_lo + t_hi)
+        # Secant on psi(gamma) = gamma^2 / rho(X Y) - 1 (zero at the optimum when rho(X Y) limits it): psi is
+        # nearly linear in gamma also where X or Y blows up at the optimum (rho ~ 1 / (gamma - gamma_Y)).
+        # Across the root when an infeasible point has a ratio, else extrapolated from the two last feasible
+        # points; when the lower end is an existence failure (a Hamiltonian reaching the axis, about which psi
+        # says nothing), a secant on axis^2 of the two last feasible points instead.
+        if lo_kind == "exist":
+            pair = tuple(axis_pts) if len(axis_pts) == 2 else (None, None)
+        elif inf_pt is not None and inf_pt[0] < hi:
+            pair = (inf_pt, feas_pt)
+        else:
+            pair = (feas_prev, feas_pt)
+        if pair[0] is not None and pair[1] is not None and stalls < 2:
+            (ga, fa), (gb, fb) = pair
+            if fa != fb and ga != gb:
+                root = gb - fb * (gb - ga) / (fb - fa)
+                t = math.log(root) if root > 0 else t_lo
+            # Where existence limits the optimum the axis-distance secant predicts low (axis^2 is convex in
+            # gamma far from gamma_X) and keeps predicting the same from the same feasible pair: a wider lower
+            # guard there.
+            guard = max(tolerance / 3.0, (_EXIST_GUARD if lo_kind == "exist" else 0.02) * w)
+            t = min(max(t, t_lo + guard), t_hi - guard) if 2 * guard < w else 0.5 * (t_lo + t_hi)
+        evaluate(math.exp(t))
+        stalls = stalls + 1 if math.log(hi / lo) > 0.6 * w else 0
+    if math.log(hi / lo) > tolerance:
+        raise SynthesisError(
+            f"gamma bisection did not converge in {max_steps} steps (bracket [{lo:.6g}, {hi:.6g}]); "
+            "raise max_bisection_steps or gamma_tolerance"
+        )
+    return hi, steps, last_why
+
+
+def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
+    """Smallest gamma meeting the Riccati conditions, to ``tolerance`` relative: (gamma_opt, steps, why).
+
+    :func:`_bounded_search` above ``_BOUNDED_SEARCH_ORDER`` states, :func:`_secant_search` up to it.
+    """
+    search = _bounded_search if P.nstates > _BOUNDED_SEARCH_ORDER else _secant_search
+    return search(P, n_y, n_u, tolerance, max_steps)
 
 
 # ----------------------------------------------------------------------------- synthesis
