@@ -138,3 +138,31 @@ def test_random_subspace_path_ordered_and_certified():
         D = res.delta_worst[:, :, f]
         smin = np.linalg.svd(np.eye(N) - M[:, :, f] @ D, compute_uv=False)[-1]
         assert smin <= 1e-8 * (1 + np.linalg.norm(M[:, :, f] @ D, 2))
+
+
+def test_stale_subspace_is_caught_by_the_exact_bound(monkeypatch):
+    # With a residual test that accepts anything, the Ritz values come from stale bases
+    # and fall below the true lambda_max; the exact SVD at the end must catch that and
+    # re-descend those rows on the full objective: the bound stays sigma_max at the
+    # returned scalings (valid), the re-descent never raises it, and it stays near the
+    # accurate subspace's (within 1 %: the re-descent runs the low temperatures only).
+    import maglev_cli.mu.complex_descent as cd
+
+    rng = np.random.default_rng(9)
+    F = 3
+    M = _low_rank(rng, N, F)
+    lay = Layout(_cs(N))
+    _, _, good, _ = many_block_upper(M, lay, 1e-6, 200)
+    redescended = []
+    orig = cd.bfgs_stages
+
+    def spy(fun, p0, *args, **kwargs):  # complex_descent's bfgs_stages: only the re-descent calls it
+        redescended.append(p0.shape[0])
+        return orig(fun, p0, *args, **kwargs)
+
+    monkeypatch.setattr(cd, "_RTOL", 1.0)
+    monkeypatch.setattr(cd, "bfgs_stages", spy)
+    x, _, up, _ = many_block_upper(M, lay, 1e-6, 200)
+    assert redescended, "no row was re-descended on the full objective"
+    np.testing.assert_allclose(up, np.linalg.norm(scale(M, lay, x), 2, axis=(1, 2)), rtol=1e-12)
+    assert np.all(up <= good * 1.01)
