@@ -21,10 +21,13 @@ from maglev_cli.mu.common import TEMPERATURES
 
 # grids shorter than this are optimized in one pass (no coarse grid)
 _MIN_WARM_GRID = 32
+# Newton stages: at most _NEWTON_BACKTRACKS trial steps per iteration, each
+# _NEWTON_SHRINK times the last; at a new temperature the per-row step bound is
+# multiplied by _NEWTON_STAGE_RAD (the minimizer moves little; a full step from the
+# last one overshoots).  Chosen on the ball loop by the number of objective rows.
 _NEWTON_BACKTRACKS = 8
 _NEWTON_SHRINK = 0.25
 _NEWTON_STAGE_RAD = 0.1
-_NEWTON_GAP_FRACTION = 0.0
 
 
 def bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURES, stop_below=-np.inf):
@@ -332,8 +335,7 @@ def newton_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATU
             mu = np.maximum(mu, 1e-10 * mu[:, -1:] + 1e-300)
             d = -np.einsum("aij,aj->ai", U, np.einsum("aji,aj->ai", U, gi) / mu)
             slope = np.einsum("ai,ai->a", gi, d)
-            sb = stop_below[rows[act]]
-            rtol = np.maximum(stage_tol, _NEWTON_GAP_FRACTION * np.where(np.isfinite(sb), best[rows[act]] - sb, 0.0))
+            rtol = np.full(act.size, stage_tol)
             dec[act] = -0.5 * slope
             go = -0.5 * slope > rtol
             act, d, slope, rtol = act[go], d[go], slope[go], rtol[go]

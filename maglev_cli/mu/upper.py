@@ -37,8 +37,17 @@ from maglev_cli.mu.shapes import (gshape_gradient, gshape_parts, mean_gshape, me
 _MIXED_TOL = 1e-2
 _MIXED_ITERS = 60
 _MIXED_TEMPS = TEMPERATURES
+# Without repeated scalar blocks the mixed descent is Newton's method on the same
+# smoothed objective (_mixed_objective_hess, descent.newton_stages; issue 17): its
+# stopping test is on the predicted decrease (half the Newton decrement), 1e-3 tol in
+# lambda of the normalized matrix, at most _NEWTON_ITERS steps per temperature.
+# _USE_NEWTON = False takes the quasi-Newton descent for these structures too (the
+# comparison in tests/test_mu_newton.py and tests/test_mu_smooth.py).  Measured on the
+# ball loop (1000 frequencies): the mixed part in two thirds of the quasi-Newton
+# descent's CPU time, never above it by more than 3e-6 (relative) and below it by up to
+# 3e-3 at ~110 frequencies.
 _USE_NEWTON = True
-_NEWTON_TOL = 1e-2
+_NEWTON_TOL = 1e-3
 _NEWTON_ITERS = 30
 _NEWTON_TEMPS = TEMPERATURES
 # Structures with many blocks (common.many_blocks; issue 17: 64 scalar blocks on 300
