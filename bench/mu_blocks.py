@@ -24,10 +24,10 @@ a long five-stage descent on the full eigendecomposition, since one 64x64 LMI ta
 minutes) and the lower bound by a multi-start ascent of ``rho(M Q)`` over diagonal
 unitary ``Q`` (scipy BFGS on the phases, ``--starts`` random starts; mu of complex
 scalar blocks is the maximum of ``rho(M Q)``, Doyle 1982).  Measured (seed 17, 300
-frequencies): at 16 blocks the LMI bound equals the upper bound to 1e-5 and 200
+frequencies): at 16 blocks the LMI bound equals the upper bound to 2e-5 and 200
 starts find no better lower bound at the six widest gaps (3 to 4.4 %); at 64 blocks
-the long descent lowers the upper bound by at most 9e-4 (relative) and 30 starts find
-nothing above the lower bound at the two widest gaps (6.1, 5.7 %): the gap there is
+the long descent lowers the upper bound by 2.5e-4 and 1.6e-4 (relative) and 30 starts
+find nothing above the lower bound at the two widest gaps (6.1, 5.7 %): the gap there is
 that of the D-scaled bound itself (its top singular value is double at the optimum),
 no better descent or power iteration closes it.
 

@@ -7,12 +7,14 @@ evaluation: O(n^3), 80 % of the bounds' time.  The smoothed maximum of
 :func:`maglev_cli.mu.upper._complex_objective_gram` only weighs the eigenvalues
 near the top (weights below 1e-14 below ``0.9 lambda_max`` at the highest
 temperature used), so this objective keeps, per frequency, an orthonormal basis
-of the top ``k`` eigenvectors and refreshes it at every new point by subspace
-iteration with a Rayleigh-Ritz step (Saad, "Numerical Methods for Large
-Eigenvalue Problems", 2nd ed., 2011, sec. 5.1): products with ``M`` and
-``M^H`` of O(n^2 k), a batched QR of n x k and an eigendecomposition of k x k.
-The descent moves the point by small steps, so the basis of the last point is
-one or two steps from converged.
+of the top ``k`` eigenvectors and refreshes it at every new point: a Rayleigh-Ritz
+step on the stored basis, then, until the residuals are small, Chebyshev-filtered
+subspace iteration (Saad, "Numerical Methods for Large Eigenvalue Problems", 2nd
+ed., 2011, sec. 5.1 and 7.4; Zhou and Saad 2007): products with ``M`` and ``M^H``
+of O(n^2 k), a batched QR of n x k and an eigendecomposition of k x k.  The
+descent moves the point by small steps, so the basis of the last point is one or
+two filtered steps from converged (64 blocks: 8 % of the evaluations accept the
+stored basis, three quarters need one step; 2x faster than the full ``eigh``).
 
 Accuracy: a Ritz pair is accepted when its residual ``|H x - theta x|`` is below
 ``_RTOL`` times ``theta_max`` for every Ritz value that carries weight; rows
@@ -20,9 +22,9 @@ that do not get there in ``_MAX_STEPS`` steps, or whose weighted eigenvalues
 fill the basis, fall back to the full ``eigh``.  A Ritz value never exceeds the
 eigenvalue it approximates, so a wrong subspace can only make the descent's
 value too low, never make the bound invalid: the bound itself is recomputed by
-a singular value decomposition at the returned scalings
-(:func:`maglev_cli.mu.upper.complex_upper`), and frequencies where that exceeds
-the descent's value are descended again on the full objective.
+a singular value decomposition at the returned scalings (:func:`many_block_upper`),
+and frequencies where that exceeds the descent's value are descended again on the
+full objective.
 
 Why our own code: scipy's sparse eigensolvers (ARPACK, LOBPCG) solve one matrix
 per call; the 300 small problems per descent step would pay the call overhead
