@@ -10,23 +10,24 @@ description: >
   Nominal H-infinity design (LMI, compared with Riccati) and robust designs by Theorem 2 for
   r = 0.005, 0.01, 0.03.
 
-  zeta. The paper designs with zeta = 1e-5. The nominal design uses it. The robust designs solve the
-  LMIs at zeta = 1e-3 (zeta omega0 = 0.13 rad/s, far below the band r omega0 = 0.63-3.8 rad/s) and are
-  re-checked with the paper's zeta = 1e-5 (check_zeta: constant-delta grid and robust-performance mixed
-  mu at the design's gamma); the drift simulation of Fig. 7 uses the undamped exosystem (24).
-  At zeta = 1e-5 the robust LMIs (Theorem 2) can now be solved directly (issue 17: set zeta: 1.0e-5 in
-  the filter below and drop check_zeta): each symmetric half's gamma minimization, which ends in a
-  Clarabel NumericalError with the default regularization, is retried with static_regularization_constant
-  1e-6, and the design level is raised until a design solve holds. Measured (this machine, that spec,
-  `maglev design`, 114 s of CPU, 305 s wall at load 6), gamma at zeta = 1e-5 beside zeta = 1e-3 (gamma_opt
-  in brackets): r0005 34.68 (-) vs 33.20 (32.87); r001 50.02 (-) vs 48.35 (47.41); r003 131.2 (-) vs
-  118.4 (117.23). "-": a half's regularized minimization ended well below the level its design solves
-  reached (r001: 24.5 against 50), so no gamma_opt is reported; r003 gave gamma_opt 117.5-117.9 and
-  gamma 123-129 in two other runs: at 1e-5 the result varies with where the solver stops. It is not the
-  default because the certificate holds (grid and
-  mixed-mu lower bound pass) but the mixed-mu upper bound at the resonance is loose at 1e-5 (r001 1.86,
-  r003 6.96 against lower bounds 0.93 and 0.89), so the robust-performance requirement reads "not met"
-  for r001 and r003; at 1e-3 every robust design meets it.
+  zeta. The paper designs with zeta = 1e-5, and so do all four designs (issue 17). Each symmetric half's
+  gamma minimization of the robust LMIs (Theorem 2), which ends in a Clarabel NumericalError with the
+  default regularization at 1e-5, is retried with static_regularization_constant 1e-6, and the design
+  level is raised until a design solve holds. The robust-performance mixed-mu check samples the band
+  omega0 (1 +- r) that the filter's pole sweeps (its peaks sit just outside the band's ends, 0.93-0.95)
+  and replaces the D,G descent's loose values at the filter's centre frequency (0.94-1.21 against a
+  lower bound 0.04: the uncertainty channel has eigenvalues +-j r / zeta there) by the certified LMI
+  bound on the balanced matrix (maglev_cli/mu/refine_lmi.py). check_zeta re-checks every robust design
+  at the former design damping 1e-3 (constant-delta grid and RP mu at the design's gamma). Measured by
+  bench/spindle.py (this machine, load 7: wall 514 s, CPU 152 s; all designs pass), gamma at zeta = 1e-5 /
+  RP mu upper (lower) / re-check at 1e-3: worst grid norm, RP mu: r0005 34.85 / 0.953 (0.952) / 32.44, 0.964;
+  r001 50.02 / 0.947 (0.947) / 46.89, 0.952; r003 131.2 / 0.944 (0.943) / 117.05, 0.945. The designs at
+  zeta = 1e-3 (the spec before issue 17; `bench/spindle.py --beside-zeta 1e-3` solves them beside):
+  r0005 33.20, r001 47.88 (gamma_opt 47.41), r003 118.40 (117.23), and re-checked at 1e-5 they also
+  meet RP (r001 0.948, r003 0.953). gamma_opt is not reported at 1e-5 (NaN): a half's regularized
+  minimization ended below the level its design solves reached. At 1e-5 the result varies with where
+  the solver stops: r001 gave 58.4 and 64.4 in two runs of that design alone. The drift simulation of
+  Fig. 7 uses the undamped exosystem (24).
 
 plant:
   model: spindle_amb
@@ -66,7 +67,7 @@ systems:
     disturbance_filter:
       speed_rpm: 1200
       r: 0.01         # replaced per design by the design's r
-      zeta: 1.0e-3    # the paper: 1e-5; see "zeta" in the description
+      zeta: 1.0e-5    # the paper's damping; see "zeta" in the description
       kappa: 0.01     # the paper: "merely a tuning variable"
       channels: 4
       time_varying: true   # the paper: "we regard the uncertainty as time-varying"
@@ -105,15 +106,15 @@ designs:
   r0005:
     method: robust_lmi
     r: 0.005
-    check_zeta: 1.0e-5
+    check_zeta: 1.0e-3
   r001:
     method: robust_lmi
     r: 0.01
-    check_zeta: 1.0e-5
+    check_zeta: 1.0e-3
   r003:
     method: robust_lmi
     r: 0.03
-    check_zeta: 1.0e-5
+    check_zeta: 1.0e-3
 
 # Figs. 5-9 for every design: sensitivity and its zoom around omega0, the gap response to an unbalance
 # whose frequency drifts (eps = 0.01 mm, tau = 0.01 rad as in the paper; the paper gives no drift law, we

@@ -240,7 +240,11 @@ def test_spindle_study_nominal_and_r003():
     nominal, robust = run.designs
     assert abs(nominal.attrs["lmi_vs_riccati"]) <= 0.02
     assert robust.gamma > nominal.attrs["gamma_optimal"]
-    assert robust.attrs["check_passed"] and robust.attrs["check_zeta"] == 1e-5
+    assert robust.attrs["check_passed"] and robust.attrs["check_zeta"] == 1e-3
+    # robust performance met at the paper's zeta = 1e-5 by the mixed-mu upper bound (issue 17: the band grid and
+    # the balanced-LMI fallback of synthesis/lmi/check.py), and the lower bound within 5 % of it at the peak
+    v = robust.verification["full"]
+    assert v.mu_peak <= 1.0 and float(np.max(v.mu_lower)) >= 0.95 * v.mu_peak
     assert robust.studies["disturbance"]["band_fraction_below_nominal"] > 0.5
     for d in run.designs:
         assert d.attrs["lmi_solve_time_s"] < 120.0
