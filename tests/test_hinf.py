@@ -205,3 +205,43 @@ def test_bench_plants_optimum_independent_of_the_search_path():
             g, steps, _ = search(sc.P, n_y, n_u, 1e-4, 60)
             assert lo <= g <= hi * (1 + 1e-4), (search.__name__, order, seed, g, lo)
             assert steps <= 14, (search.__name__, order, seed, steps)
+
+
+def _random_stable_60():
+    rng = np.random.default_rng(7)
+    n = 60
+    poles = -10 ** rng.uniform(-2, 0, n // 2) + 1j * 10 ** rng.uniform(-1, 2, n // 2)
+    A = np.zeros((n, n))
+    for k, p in enumerate(poles):
+        A[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[p.real, p.imag], [-p.imag, p.real]]
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    return state_space(Q @ A @ Q.T, rng.standard_normal((n, 3)), rng.standard_normal((2, n)),
+                       0.3 * rng.standard_normal((2, 3)))
+
+
+def test_levelset_norm_agrees_with_ab13dd(monkeypatch):
+    """The closed-loop norm above 48 states (the level-set iteration from a zoomed grid) against SLICOT AB13DD
+    (tol 1e-10) to 1e-7 on a random stable 60-state system with D != 0; then with the grid's start forced 10 %
+    low (the Hamiltonian iterations must recover it)."""
+    import maglev_cli.synthesis.hinf as hinf
+
+    G = _random_stable_60()
+    reference = hinf_norm(G)[0]
+    assert hinf._levelset_norm(G) == pytest.approx(reference, rel=1e-7)
+    grid = hinf._grid_maximum
+    monkeypatch.setattr(hinf, "_grid_maximum", lambda *a: (0.9 * grid(*a)[0], 0.0))
+    assert hinf._levelset_norm(G) == pytest.approx(reference, rel=1e-7)
+
+
+@pytest.mark.slow
+def test_order_160_bench_design_norm_agrees_with_ab13dd():
+    """The order-160 bench plant (one Riccati test, the level-set norm): its achieved norm against AB13DD to 1e-7,
+    and gamma_opt at most 1e-4 above the frequency bound no controller beats."""
+    from maglev_cli.synthesis.hinf import _frequency_lower_bound, _scale_plant
+
+    P, n_y, n_u = _bench_plant(160, 160)
+    r = hinf_synthesis(P, n_y, n_u, "optimal")
+    assert r.bisection_steps == 1 and not r.notes
+    assert r.closed_loop_norm == pytest.approx(hinf_norm(lower_lft(P, r.controller, n_y, n_u))[0], rel=1e-7)
+    bound = _frequency_lower_bound(_scale_plant(P, n_y, n_u).P, n_y, n_u, 1e-4)[0]
+    assert bound <= r.gamma_optimal <= bound * (1 + 1e-4)

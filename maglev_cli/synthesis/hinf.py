@@ -354,40 +354,15 @@ def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: floa
     axis as gamma falls (its eigenvalues there are the zeros of ``[P11 P12]~ [P11 P12] - diag(gamma^2 I, 0)``),
     so it is the optimum itself whenever the existence of X or Y, not rho(X Y), limits it (the order-160
     bench plant, where the search then needs one Riccati test instead of 15). Every sampled value is a bound
-    (rounding aside): a log grid over the poles' range with the lightly damped poles' frequencies, then zoom
-    rounds between the neighbours of the largest local maxima (the three largest first, then the best one)
-    until a round gains less than ``tolerance / 100``. Cost: a few batched ``response_at`` calls (real Schur
-    form, O(n^2) per point), about one Riccati test at order 160. ``(0, 0)`` when P12 and P21 are square.
+    (rounding aside), on :func:`_grid_maximum`'s zoomed grid in modal coordinates (:func:`_modal_response`).
+    Cost: a fifth of one Riccati test at order 160. ``(0, 0)`` when P12 and P21 are square.
     """
     A, B, C, D = abcd(P)
     n = A.shape[0]
     n_w, n_z = P.ninputs - n_u, P.noutputs - n_y
     if n == 0 or n_w <= 0 or n_z <= 0 or (n_z <= n_u and n_w <= n_y):
         return 0.0, 0.0
-    ev, V = np.linalg.eig(A)
-    # The response in modal coordinates where the eigenvectors are well conditioned (O(n m p) per point, all
-    # points in one product: the plant is balanced; its relative error ~ cond(V) eps is far below the search's
-    # tolerance), else response_at's Schur or dense route (the beam's plant).
-    cond = np.linalg.cond(V) if np.all(np.isfinite(ev)) else math.inf
-    modal = None
-    if cond < 1e6:
-        modal = (C @ V, np.linalg.solve(V, B))
-
-    def response(w: np.ndarray) -> np.ndarray:  # (F, outputs, inputs)
-        if modal is None:
-            return np.moveaxis(response_at(A, B, C, D, 1j * w), -1, 0)
-        Cv, Bv = modal
-        return (Cv[None] / (1j * w[:, None, None] - ev[None, None, :])) @ Bv + D[None]
-
-    mag = np.abs(ev)
-    mag = mag[np.isfinite(mag) & (mag > 0.0)]
-    w_lo, w_hi = (float(mag.min()) / 100.0, float(mag.max()) * 100.0) if mag.size else (1e-3, 1e3)
-    w_hi = max(w_hi, 10.0 * w_lo)
-    light = ev[(ev.imag > 0.0) & (np.abs(ev.real) < 0.3 * np.abs(ev))]  # peaks narrower than the grid's spacing
-    n_grid = int(_GRID_PER_DECADE * math.log10(w_hi / w_lo)) + 2
-    # omega = 0 too (the bound of the 10-state bench plant of seed 3 peaks there) unless A is singular
-    dc = [0.0] if mag.size == ev.size and mag.min() > 1e-9 * mag.max() else []
-    omega = np.unique(np.concatenate([dc, np.geomspace(w_lo, w_hi, n_grid), np.abs(light), light.imag]))
+    response = _modal_response(A, B, C, D)
 
     def bound_at(w: np.ndarray) -> np.ndarray:
         G = response(w)
@@ -403,7 +378,54 @@ def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: floa
             out = np.maximum(out, np.linalg.svd(P11 @ np.conj(np.swapaxes(Vh, 1, 2)), compute_uv=False)[:, 0])
         return np.where(np.isfinite(out), out, 0.0)  # (a pole on the axis: no bound there)
 
-    vals = bound_at(omega)
+    return _grid_maximum(bound_at, response.poles, n, tolerance)
+
+
+def _modal_response(A, B, C, D):
+    """``w -> G(jw)`` as (F, outputs, inputs), with the eigenvalues of A as its ``poles`` attribute.
+
+    In modal coordinates where the eigenvectors are well conditioned (O(n m p) per point, all points in one
+    product; relative error ~ cond(V) eps, far below the searches' tolerances), else ``response_at`` on the
+    balanced real Schur form, computed once (response_at's own reduction of a quasi-triangular matrix is then
+    a third of the cost: the closed loops' eigenvectors have condition numbers to 1e15).
+    """
+    ev, V = np.linalg.eig(A)
+    # (1-norm condition number: an inverse instead of an SVD, a third of the cost at order 320)
+    cond = np.linalg.cond(V, 1) if np.all(np.isfinite(ev)) else math.inf
+    modal = (C @ V, np.linalg.solve(V, B)) if cond < 1e6 else None
+    if modal is None and A.shape[0] > 48:
+        Ab, (scale, _) = sla.matrix_balance(A, permute=False, separate=True)
+        T, Q = sla.schur(Ab, output="real")
+        A, B, C = T, Q.T @ (B / scale[:, None]), (C * scale[None, :]) @ Q
+
+    def response(w: np.ndarray) -> np.ndarray:
+        if modal is None:
+            return np.moveaxis(response_at(A, B, C, D, 1j * w), -1, 0)
+        Cv, Bv = modal
+        return (Cv[None] / (1j * w[:, None, None] - ev[None, None, :])) @ Bv + D[None]
+
+    response.poles = ev
+    response.modal = modal is not None
+    return response
+
+
+def _grid_maximum(values_at, ev: np.ndarray, n: int, tolerance: float) -> tuple[float, float]:
+    """Largest value of ``values_at(omega)`` on a grid for poles ``ev``, zoomed: ``(value, omega)``.
+
+    A log grid over the poles' range (a decade more each side) with omega = 0 and the lightly damped poles'
+    frequencies, then zoom rounds between the neighbours of the largest local maxima (the three largest first,
+    then the best one) until a round gains less than ``tolerance / 100``.
+    """
+    mag = np.abs(ev)
+    mag = mag[np.isfinite(mag) & (mag > 0.0)]
+    w_lo, w_hi = (float(mag.min()) / 100.0, float(mag.max()) * 100.0) if mag.size else (1e-3, 1e3)
+    w_hi = max(w_hi, 10.0 * w_lo)
+    light = ev[(ev.imag > 0.0) & (np.abs(ev.real) < 0.3 * np.abs(ev))]  # peaks narrower than the grid's spacing
+    n_grid = int(_GRID_PER_DECADE * math.log10(w_hi / w_lo)) + 2
+    # omega = 0 too (the bound of the 10-state bench plant of seed 3 peaks there) unless A is singular
+    dc = [0.0] if mag.size == ev.size and mag.min() > 1e-9 * mag.max() else []
+    omega = np.unique(np.concatenate([dc, np.geomspace(w_lo, w_hi, n_grid), np.abs(light), light.imag]))
+    vals = values_at(omega)
     for k in range(_ZOOM_ROUNDS):
         best = float(vals.max())
         peaks = np.flatnonzero(np.r_[True, vals[1:] >= vals[:-1]] & np.r_[vals[:-1] >= vals[1:], True])
@@ -415,13 +437,64 @@ def _frequency_lower_bound(P: ct.StateSpace, n_y: int, n_u: int, tolerance: floa
         new = np.concatenate([np.geomspace(omega[i - 1] if i > 0 and omega[i - 1] > 0.0 else 0.5 * omega[i],
                                            omega[min(i + 1, omega.size - 1)], per_peak + 2)[1:-1] for i in peaks])
         omega = np.concatenate([omega, new])
-        vals = np.concatenate([vals, bound_at(new)])
+        vals = np.concatenate([vals, values_at(new)])
         order = np.argsort(omega, kind="stable")
         omega, vals = omega[order], vals[order]
         if best > 0.0 and vals.max() <= best * (1.0 + tolerance / 100.0):
             break
     i = int(np.argmax(vals))
     return float(vals[i]), float(omega[i])
+
+
+def _levelset_norm(cl: ct.StateSpace, rel_tol: float = 1e-7, max_iterations: int = 10) -> float | None:
+    """H-infinity norm of a stable closed loop to ``rel_tol``: a zoomed grid's maximum, then the level-set
+    iteration (Boyd, Balakrishnan and Kabamba 1989; Bruinsma and Steinbuch 1990) from it; None when its
+    eigenvectors are ill conditioned (condition number above 1e6) or the iteration does not settle (then AB13DD).
+
+    At level g the Hamiltonian ``[[A + B R^-1 D' C, B R^-1 B'], [-C' (I + D R^-1 D') C, -(A + B R^-1 D' C)']]``,
+    ``R = g^2 I - D' D``, has eigenvalue j w exactly where g is a singular value of ``G(jw)``: none at
+    ``g = (1 + 2 rel_tol) lb`` proves the norm below it; otherwise the midpoints between the crossings raise
+    the lower end lb. Why not AB13DD alone: it cannot be given a start, and from its own (poles' frequencies)
+    it needs several Hamiltonian solves, half the synthesis at order 160; from the grid's value one dense
+    eigenvalue problem of order 2n (LAPACK dgeev) usually settles it.
+    """
+    A, B, C, D = abcd(cl)
+    n = A.shape[0]
+    if n == 0:
+        return None
+    response = _modal_response(A, B, C, D)
+    ev = response.poles
+    # Without modal coordinates the grid costs as much as AB13DD's own start (0.15 s at order 320), which was
+    # good on such loops (one Hamiltonian solve on the Glover 1986 family at order 160): AB13DD then.
+    if not (response.modal and np.all(ev.real < 0.0)):
+        return None
+
+    def sigma(w: np.ndarray) -> np.ndarray:
+        return np.linalg.svd(response(w), compute_uv=False)[:, 0]
+
+    lb, _ = _grid_maximum(sigma, ev, n, rel_tol)
+    lb = max(lb, float(np.linalg.norm(D, 2)) if D.size else 0.0)
+    if not (np.isfinite(lb) and lb > 0.0):
+        return None
+    for _ in range(max_iterations):
+        g = lb * (1.0 + 2.0 * rel_tol)
+        R = g * g * np.eye(D.shape[1]) - D.T @ D
+        DC = D.T @ C
+        RDC = np.linalg.solve(R, DC)
+        Ah = A + B @ RDC
+        H = np.block([[Ah, B @ np.linalg.solve(R, B.T)], [-(C.T @ C + DC.T @ RDC), -Ah.T]])
+        lam = np.linalg.eigvals(H)
+        on_axis = lam[np.abs(lam.real) <= 1e-8 * np.maximum(1.0, np.abs(lam))]
+        if not on_axis.size:
+            return lb
+        w = np.unique(np.abs(on_axis.imag))
+        w = np.concatenate([-w[::-1], w])
+        mids = np.unique(np.abs(0.5 * (w[1:] + w[:-1])))
+        vals = sigma(mids)
+        if not vals.max() > lb * (1.0 + rel_tol):
+            return None  # crossings the midpoints do not confirm: rounding, let AB13DD decide
+        lb = float(vals.max())
+    return None
 
 
 def _bounded_search(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
@@ -678,13 +751,19 @@ def _central_controller(sc: _Scaled, n_y: int, n_u: int, gamma: float) -> ct.Sta
 
 
 def _verify(P: ct.StateSpace, K: ct.StateSpace, n_y: int, n_u: int, gamma: float, rel_tol: float):
-    """Closed loop of the *unscaled* plant: stable and norm at most gamma (within ``rel_tol``)."""
+    """Closed loop of the *unscaled* plant: stable and norm at most gamma (within ``rel_tol``).
+
+    The norm by :func:`_levelset_norm` above ``_BOUNDED_SEARCH_ORDER`` plant states (AB13DD where it declines),
+    by AB13DD up to it (the papers' problems keep their numbers).
+    """
     cl = lower_lft(P, K, n_y, n_u)
     poles = poles_of(cl)  # once, for the stability test (systems.is_stable's margin) and AB13DD's axis test
     worst = float(np.max(poles.real)) if poles.size else -math.inf
     if not worst < -1e-9:
         return False, worst, math.inf, f"closed loop unstable (largest real part of a pole {worst:.3g})"
-    norm, _ = hinf_norm(cl, poles=poles)
+    norm = _levelset_norm(cl) if P.nstates > _BOUNDED_SEARCH_ORDER else None
+    if norm is None:
+        norm, _ = hinf_norm(cl, poles=poles)
     if not norm <= gamma * (1.0 + rel_tol):
         return False, worst, norm, f"closed-loop norm {norm:.6g} exceeds gamma {gamma:.6g}"
     return True, worst, norm, ""
