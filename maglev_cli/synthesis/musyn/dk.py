@@ -19,8 +19,8 @@ level beta); a D-G-K step that fails falls back to the D-only step of that try, 
 in the messages.
 
 ``max_iterations`` is the number of tries. Each D step starts from the best iteration so far (the
-base); a try within 1 % of the base's mu has converged and ends the loop; a worse one is followed by
-the next variant from the same base (the configured D orders, the automatic order, uniform orders 2
+base); a try that lowers the base's mu by IMPROVEMENT (0.01 %) is the new base, one within 1 % above it
+has converged and ends the loop; a worse one is followed by the next variant from the same base (the configured D orders, the automatic order, uniform orders 2
 and 1, the minimax constant D; at most four). The loop also stops at ``max_iterations``, at ``target_mu``, or
 when the variants of the base are used up; the best iteration's controller is the design's
 controller, and every try is in the messages.
@@ -37,7 +37,7 @@ import control as ct
 import numpy as np
 from scipy.optimize import minimize
 
-from maglev_cli.synthesis.musyn.dscale import MU_COST_TOLERANCE, fit_dscalings, scaled_plant, scaling_systems
+from maglev_cli.synthesis.musyn.dscale import fit_dscalings, scaled_plant, scaling_systems
 from maglev_cli.errors import MaglevError, SynthesisError
 from maglev_cli.model.interconnect import GeneralizedPlant
 from maglev_cli.progress import Progress, quiet
@@ -48,7 +48,10 @@ from maglev_cli.synthesis.hinf import hinf_synthesis
 from maglev_cli.synthesis.musyn.dgk import dgk_k_step, dgk_step
 from maglev_cli.synthesis.scaling import choose_channel_scaling
 
-IMPROVEMENT = 1e-3  # relative mu improvement that makes an iteration the new base of the D steps
+# Relative mu improvement that makes an iteration the new base of the D steps (and not "converged"). 1e-4: on
+# Skogestad & Postlethwaite's Table 8.2 plant the book's path gains 0.01-0.7 % per iteration after the third, and
+# with 1e-3 our loop stopped at a 0.08 % step (1.0127 -> 1.0119) that the following tries continued.
+IMPROVEMENT = 1e-4
 STALL = 0.01  # a try within 1 % above the base (and not below it by IMPROVEMENT): converged, stop
 CONSTANT = "constant"  # the D-step variant with the minimax constant D of the base's closed loop
 
@@ -293,6 +296,11 @@ EXTRAPOLATION = (1.0, 2.0)
 """Steps beta of the extrapolated D data ``log d + beta (log d - log D_base)`` tried besides the data (beta 0)."""
 AUTO_CANDIDATE_ORDERS = (3, 4, 5)
 """With ``d_order: auto``: uniform orders tried besides the block-wise choice (each with every beta)."""
+CANDIDATE_ORDER_GAIN = 0.005
+"""A candidate of higher total order than the fit of the data must lower gamma by 0.5 %. Measured on the
+distillation: order 5 against the automatic [2, 3] at the second iteration gives 1.0308 against 1.0392 (0.8 %),
+and the order-5 path continues to 0.998 where the order-3 one stalls at 1.011; the automatic order's own 1 %
+(dscale.MU_COST_TOLERANCE) refused it."""
 AUTO_CANDIDATE_MAX_BLOCKS = 2
 """The uniform-order candidates only for at most this many fitted blocks. Measured: on specs/amb_axis.yaml (3)
 and specs/ball.yaml (4) they never won and cost 7-8 s CPU per design (+33-46 %); the block-wise automatic order
@@ -314,11 +322,11 @@ def _best_candidate(gp: GeneralizedPlant, k_step, v: VerificationResult, data, f
     - with ``d_order: auto`` and at most AUTO_CANDIDATE_MAX_BLOCKS fitted blocks, the uniform orders
       AUTO_CANDIDATE_ORDERS: the block-wise automatic order compares
       orders one block at a time, and a higher order than the fit error asks for often gives the lower gamma
-      (orders 3, 4, 5 with beta 0, 1, 2: 1.0185 after 3 iterations and 0.9980 within 10, where the book's
-      order-4 path has 1.0207 and 0.9976; with d_order 4, extrapolation only: 1.0237 and 1.0168).
+      (orders 3, 4, 5 with beta 0, 1, 2: 1.0188 after 3 iterations and 0.9970 after 10, where the book's
+      order-4 path has 1.0207 and 0.9976; with d_order 4, extrapolation only: 1.0237 and 1.0098).
 
-    A candidate of higher total order than ``fit`` must lower gamma by MU_COST_TOLERANCE (1 %), the automatic
-    order's own rule; one of equal or lower order wins on any decrease. A candidate whose fit or K step fails
+    A candidate of higher total order than ``fit`` must lower gamma by CANDIDATE_ORDER_GAIN (0.5 %); one of equal
+    or lower order wins on any decrease. A candidate whose fit or K step fails
     is skipped; only scaled plants up to CANDIDATE_MAX_STATES states are tried (each candidate costs a K step).
     With fixed orders only the extrapolated candidates are tried (the configured order is kept).
 
@@ -378,9 +386,9 @@ def _best_candidate(gp: GeneralizedPlant, k_step, v: VerificationResult, data, f
                 hk = k_step(P, "optimal", check=False)
             except MaglevError:
                 continue
-            # a higher order than the fit's must pay for itself as the automatic order must (dscale.MU_COST_TOLERANCE)
+            # a higher order than the fit's must pay for itself (CANDIDATE_ORDER_GAIN)
             higher = sum(trial_orders) > sum(int(o) for o in fit.orders)
-            if hk.gamma < best[0] and (not higher or hk.gamma < (1 - MU_COST_TOLERANCE) * h.gamma):
+            if hk.gamma < best[0] and (not higher or hk.gamma < (1 - CANDIDATE_ORDER_GAIN) * h.gamma):
                 best = (hk.gamma, hk, trial, f"beta {beta:g}, D orders {list(trial_orders)}")
     _, h_best, fit_best, what = best
     if not what:
