@@ -8,7 +8,8 @@ measurements, ``D12 = [0; I]``, ``D21 = [0 I]``.
 
 Per problem, in one run: ``maglev_cli.synthesis.hinf.hinf_synthesis`` (gamma
 "optimal": the Riccati-condition search to 1e-4, the assumption checks, the
-controller at 1.01 x gamma_opt and its AB13DD norm check) and SLICOT SB10AD
+controller at 1.01 x gamma_opt and its norm check: AB13DD up to 48 states, the
+level-set iteration above) and SLICOT SB10AD
 (job 1, its own bisection judged by the closed loop's poles) started at the
 decade above the optimum (10^ceil(log10 gamma_opt), generous to it: a user
 without that knowledge starts higher and pays more steps) with the same
@@ -157,8 +158,8 @@ def print_table(rows: list[dict]) -> None:
               f"{o['cpu_s']:10.3f}  {s['cpu_s']:12.3f}  {o['cpu_s'] / s['cpu_s']:11.2f}  "
               f"{o['wall_s']:8.2f} / {s['wall_s']:7.2f}  {slope:>5}", flush=True)
         prev = r
-    print("  (ours: frequency bound + Riccati-condition search + assumption checks + controller at 1.01 gamma_opt + "
-          "one AB13DD check; SB10AD: job 1 from the decade above the optimum, gtol 1e-4 gamma_opt; <bound: below the "
+    print("  (ours: Riccati-condition search (from the frequency bound above 48 states) + assumption checks + controller "
+          "at 1.01 gamma_opt + one norm check (level-set iteration above 48 states, AB13DD up to it); SB10AD: job 1 from the decade above the optimum, gtol 1e-4 gamma_opt; <bound: below the "
           "lower bound no controller beats; CPU = process time, best of repeats)")
 
 
