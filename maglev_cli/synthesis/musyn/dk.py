@@ -22,8 +22,8 @@ in the messages.
 base); a try that lowers the base's mu by IMPROVEMENT (0.01 %) is the new base, one within 1 % above it
 has converged and ends the loop; a worse one is followed by the next variant from the same base (the
 configured D orders, the automatic order, uniform orders 2 and 1, the minimax constant D; at most four).
-The loop also stops at ``max_iterations``, at ``target_mu``, or when the variants of the base are used up; the best iteration's controller is the design's
-controller, and every try is in the messages.
+The loop also stops at ``max_iterations``, at ``target_mu``, or when the variants of the base are used
+up; the best iteration's controller is the design's controller, and every try is in the messages.
 """
 
 from __future__ import annotations
