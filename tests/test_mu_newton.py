@@ -89,19 +89,31 @@ def test_newton_stages_minimize_a_smoothed_maximum_of_convex_quadratics():
 def ball_rs():
     from tests.test_mu_smooth import _ball_rs_response
     M, st, omega = _ball_rs_response()
-    real = mu_upper.neighbour_polish
-    mu_upper.neighbour_polish = lambda fun, p, lam, *a, **k: (p, lam)  # the Newton descent alone
+    real, flag = mu_upper.neighbour_polish, mu_upper._USE_NEWTON
     try:
+        mu_upper._USE_NEWTON = True
+        mu_upper.neighbour_polish = lambda fun, p, lam, *a, **k: (p, lam)  # the Newton descent alone
         newton = mu_bounds(M, st, omega=omega)
-    finally:
         mu_upper.neighbour_polish = real
-    flag = mu_upper._USE_NEWTON
-    mu_upper._USE_NEWTON = False
-    try:
+        mu_upper._USE_NEWTON = False
         quasi = mu_bounds(M, st, omega=omega)  # quasi-Newton descent and neighbour polish
     finally:
-        mu_upper._USE_NEWTON = flag
+        mu_upper.neighbour_polish, mu_upper._USE_NEWTON = real, flag
     return M, newton, quasi
+
+
+@pytest.fixture
+def newton_on():
+    flag = mu_upper._USE_NEWTON
+    mu_upper._USE_NEWTON = True
+    yield
+    mu_upper._USE_NEWTON = flag
+
+
+def test_newton_path_matches_the_rank_one_linear_program(newton_on):
+    # the LP reference of tests/test_mu.py (rank one: the mixed D,G bound is exact) on the Newton path
+    from tests.test_mu import test_rank_one_real_scalars_against_linear_program as rank_one
+    rank_one()
 
 
 def test_newton_descent_alone_leaves_no_outliers_on_the_ball_rs_curve(ball_rs):

@@ -41,12 +41,15 @@ _MIXED_TEMPS = TEMPERATURES
 # smoothed objective (_mixed_objective_hess, descent.newton_stages; issue 17): its
 # stopping test is on the predicted decrease (half the Newton decrement), 1e-3 tol in
 # lambda of the normalized matrix, at most _NEWTON_ITERS steps per temperature.
-# _USE_NEWTON = False takes the quasi-Newton descent for these structures too (the
-# comparison in tests/test_mu_newton.py and tests/test_mu_smooth.py).  Measured on the
-# ball loop (1000 frequencies): the mixed part in two thirds of the quasi-Newton
-# descent's CPU time, never above it by more than 3e-6 (relative) and below it by up to
-# 3e-3 at ~110 frequencies.
-_USE_NEWTON = True
+# Measured on the ball loop (1000 frequencies): the mixed part in two thirds of the
+# quasi-Newton descent's CPU time, never above it by more than 3e-6 (relative) and below
+# it by up to 3e-3 at ~110 frequencies.  OFF by default (_USE_NEWTON = False: the
+# quasi-Newton descent for every structure): the ball's D-K design follows the mixed
+# curve through the verification's peak refinement of the grid, and with the Newton
+# bounds its dk peak went from 0.7902 to 1.161 at HEAD 51bcf3c (dgk 0.5498 -> 0.5453;
+# at the earlier 7b59aaa + a7e7e1a it had gone from 0.851 to 0.833), a D-K sensitivity
+# to 1e-6-level changes of the curve; switch on once the designs are insensitive to it.
+_USE_NEWTON = False
 _NEWTON_TOL = 1e-3
 _NEWTON_ITERS = 30
 _NEWTON_TEMPS = TEMPERATURES
