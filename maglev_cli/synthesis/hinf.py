@@ -519,8 +519,9 @@ def _bounded_search(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_
     hi = None
     freq_bound: float | None = None
     cap = math.inf  # sqrt(rho(X Y)) of an infeasible point: feasible by monotonicity (not yet tested)
-    # (gamma, sqrt(rho) - gamma) of the two last points where X, Y exist; (gamma, gamma^2 / rho - 1) and
-    # (gamma, axis^2) of the two last feasible points.
+    # (gamma, sqrt(rho) - gamma) of the three last points where X, Y exist (a secant through the last two, an
+    # inverse quadratic step through all three); (gamma, gamma^2 / rho - 1) and (gamma, axis^2) of the two last
+    # feasible points.
     ratio_pts: list[tuple[float, float]] = []
     psi_pts: list[tuple[float, float]] = []
     axis_pts: list[tuple[float, float]] = []
