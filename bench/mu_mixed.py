@@ -24,7 +24,7 @@ vectors; issue 17's target for the ball is 50x), the peak upper and lower bounds
 and the largest per-frequency gap.  ``--profile CASE`` runs cProfile once on
 that case and prints the 25 most expensive functions (cumulative time).
 ``--seeds N`` adds the ball case for the systems of seeds 0..N-1 (time and gaps
-per seed).  Timings on this shared 2-core machine vary with the load of other
+per seed); ``--newton`` times the mixed bound's Newton descent (opt-in, see mu/upper.py).  Timings on this shared 2-core machine vary with the load of other
 processes by up to a factor of two: compare runs made at the same time.
 """
 
@@ -146,7 +146,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", choices=names, help="cProfile one case")
     ap.add_argument("--case", action="append", choices=names, help="only these cases")
     ap.add_argument("--seeds", type=int, default=0, help="also run the ball case for seeds 0..N-1")
+    ap.add_argument("--newton", action="store_true",
+                    help="the mixed bound by the Newton descent (mu/upper.py _USE_NEWTON, off by default)")
     args = ap.parse_args(argv)
+    if args.newton:
+        from maglev_cli.mu import upper
+
+        upper._USE_NEWTON = True
     probs = cases(args.freq)
     try:
         # the grid of bench/run.py's stage 6 (stage_ball_mu), so the two report the same ratio
