@@ -276,7 +276,7 @@ def _design_solve(sp: ScaledPlant, blocks, multiplier, gamma_d: float, eps: floa
 
 
 def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_options, what: str,
-                blocks=None, multiplier=None) -> _Design:
+                blocks=None, multiplier=None, estimate: float | None = None) -> _Design:
     """Minimize gamma; re-solve at ``(1 + margin) gamma_opt``; solve for the controller variables.
 
     The second solve (a feasibility problem) returns an interior point,
@@ -296,8 +296,24 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
     # conditioned problem (the spindle's lightly damped filter) stall short of full accuracy. Its value is
     # only the level at which the design solve below is tried; that solve is an interior feasibility problem,
     # must be accurate, and is re-checked in full.
-    minimizer, t1 = _solve(prob, solver_options, f"{what} (gamma minimization)", accept_inaccurate=True)
-    gamma_opt = float(form.gamma.value) if form.gamma.value is not None else float("nan")
+    estimated = False
+    if estimate is None:
+        minimizer, t1 = _solve(prob, solver_options, f"{what} (gamma minimization)", accept_inaccurate=True)
+        gamma_opt = float(form.gamma.value) if form.gamma.value is not None else float("nan")
+    else:
+        # The second half of a symmetric plant, with the first half's certified gamma as ``estimate``: when both
+        # Clarabel runs of the minimization fail (the spindle at zeta = 1e-5), the SCS run that would follow
+        # (23 s of CPU for an estimate the design levels then correct) is replaced by the first half's level,
+        # since the whole's gamma is the larger half's anyway.
+        try:
+            minimizer, t1 = _solve(prob, solver_options, f"{what} (gamma minimization)", accept_inaccurate=True,
+                                   solvers=("CLARABEL",))
+            gamma_opt = float(form.gamma.value) if form.gamma.value is not None else float("nan")
+        except SynthesisError as exc:
+            if "infeasible" in str(exc):
+                raise
+            minimizer, t1, gamma_opt = "estimate (inaccurate)", 0.0, estimate / (1.0 + gamma_margin)
+            estimated = True
     if minimizer.endswith("(inaccurate)") and not (np.isfinite(gamma_opt) and gamma_opt > 0):
         raise SynthesisError(
             f"{what} (gamma minimization): no solver reached an accurate solution, and the stalled estimate "
@@ -384,7 +400,11 @@ def _synthesize(sp: ScaledPlant, *, gamma_margin: float, eps: float, solver_opti
         S = np.diag(sp.pq_scale)  # back to the unscaled (normalized) uncertainty channels
         multiplier = {"D": S @ D @ S, "G": S @ G @ S}
     notes: tuple[str, ...] = ()
-    if undershot:
+    if estimated:
+        notes = (f"{what}: the gamma minimization failed on Clarabel; the design levels started from the other "
+                 f"half's gamma {estimate:.6g} and gamma {gamma_d:.6g} was certified; gamma_opt not reported",)
+        gamma_opt = float("nan")
+    elif undershot:
         notes = (f"{what}: the gamma minimization ended at {gamma_opt:.6g}, the first design solves succeeded only "
                  f"at {gamma_d / gamma_opt:.3g} times that; gamma_opt not reported",)
         gamma_opt = float("nan")
@@ -481,7 +501,8 @@ def _design(plant: ct.StateSpace, n_p: int, n_y: int, n_u: int, blocks, **kw) ->
     for name, half, (hp, hy, hu) in zip(("even", "odd"), split.halves, split.sizes):
         hblocks = ((hp, "real_scalar"),) if n_p else None
         sp = prepare(half, hp, hy, hu, blocks=hblocks)
-        d = _synthesize(sp, blocks=hblocks, **{**kw, "what": f"{kw['what']}, {name} half"})
+        est = {"estimate": halves[0].gamma} if halves and n_p else {}
+        d = _synthesize(sp, blocks=hblocks, **{**kw, "what": f"{kw['what']}, {name} half"}, **est)
         halves.append(d)
         controllers.append(sp.controller(*d.matrices))
         notes.extend(f"{name} half: {note}" for note in sp.notes + d.notes)
