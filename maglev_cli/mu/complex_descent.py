@@ -15,6 +15,10 @@ of O(n^2 k), a batched QR of n x k and an eigendecomposition of k x k.  The
 descent moves the point by small steps, so the basis of the last point is one or
 two filtered steps from converged (64 blocks: 8 % of the evaluations accept the
 stored basis, three quarters need one step; 2x faster than the full ``eigh``).
+Products with ``M^H`` are taken as ``(W^H M)^H`` and the matrices of the rows still
+iterating are gathered only once a quarter of them has converged: a gather of the
+64 x 64 matrices costs 2.5 products with them (bench/mu_blocks.py at 64 blocks:
+4.68 -> 4.31 s CPU, the same bounds to 3e-8).
 
 Accuracy: a Ritz pair is accepted when its residual ``|H x - theta x|`` is below
 ``_RTOL`` times ``theta_max`` for every Ritz value that carries weight; rows
@@ -89,7 +93,6 @@ class SubspaceGramObjective:
 
     def __init__(self, M: np.ndarray, lay: Layout, k: int = SUBSPACE):
         self.M = M
-        self.MH = np.ascontiguousarray(_ct(M))
         self.lay = lay
         F, _, nw = M.shape
         self.k = int(min(k, nw))
@@ -174,17 +177,24 @@ class SubspaceGramObjective:
         a = rows.size
         # (the whole grid without a copy of M: 20 MB at 64 blocks on 300 frequencies)
         full = rows.size == self.M.shape[0] and np.array_equal(rows, np.arange(rows.size))
-        M, MH = (self.M, self.MH) if full else (self.M[rows], self.MH[rows])
+        M = self.M if full else self.M[rows]
         V = self.V[rows]
         ok = np.zeros(a, dtype=bool)
         f, g, top = np.empty(a), np.empty((a, self.lay.nb)), np.empty(a)
+        # ``live`` rows are those whose matrices are in M; ``act`` marks the ones not yet
+        # converged.  Gathering the matrices of the remaining rows costs 2.5 products
+        # with M (64 blocks), so the stack is compacted only once a quarter of it has
+        # converged; until then the converged rows ride along (their results are kept
+        # from the step that converged them).
         live = np.arange(a)
+        act = np.ones(a, dtype=bool)
         for step in range(_MAX_STEPS):
             if step:
-                V = self._filter(M, MH, dz[live], dw[live], X, HX, th[:, -1])
-            # A V = D M D^-1 V and H V = A^H (A V), products of O(n^2 k)
+                V = self._filter(M, dz[live], dw[live], X, HX, th[:, -1])
+            # A V = D M D^-1 V and H V = A^H (A V), products of O(n^2 k); M^H W as
+            # (W^H M)^H, so that no copy of M^H is stored or gathered
             AV = dz[live, :, None] * (M @ (V / dw[live, :, None]))
-            HV = (MH @ (dz[live, :, None] * AV)) / dw[live, :, None]
+            HV = _ct(_ct(dz[live, :, None] * AV) @ M) / dw[live, :, None]
             G = _ct(V) @ HV
             th, S = np.linalg.eigh(0.5 * (G + _ct(G)))
             th, S = th[:, ::-1], S[:, :, ::-1]
@@ -195,7 +205,7 @@ class SubspaceGramObjective:
             # converged: every weighted Ritz pair accurate, and room in the basis for the
             # next eigenvalue below the weighted ones
             conv = (np.all(~weighted | (res <= _RTOL * np.maximum(th[:, :1], 1e-300)), axis=1)
-                    & (weighted.sum(axis=1) < self.k - 1) & (th[:, 0] > 0))
+                    & (weighted.sum(axis=1) < self.k - 1) & (th[:, 0] > 0)) & act
             if conv.any():
                 c = np.flatnonzero(conv)
                 r = live[c]
@@ -203,14 +213,16 @@ class SubspaceGramObjective:
                 g[r] = self._gradient(wk[c], AX[c], X[c], th[c])
                 ok[r] = True
                 self.V[rows[r]] = X[c]
-            keep = ~conv
-            if not keep.any():
+            act &= ~conv
+            if not act.any():
                 break
-            live, M, MH, X, HX, th = live[keep], M[keep], MH[keep], X[keep], HX[keep], th[keep]
+            if act.sum() <= 0.75 * act.size:
+                live, M, X, HX, th = live[act], M[act], X[act], HX[act], th[act]
+                act = np.ones(live.size, dtype=bool)
         return ok, (f, g, top)
 
     @staticmethod
-    def _filter(M, MH, dz, dw, X, HX, b):
+    def _filter(M, dz, dw, X, HX, b):
         """Orthonormal basis of T_m(2 H / b - I) X: Chebyshev filter of degree _DEGREE.
 
         The eigenvalues of H in [0, b] (b: the smallest Ritz value, at most lambda_k) are
@@ -222,7 +234,7 @@ class SubspaceGramObjective:
         c = 2.0 / np.maximum(b, 1e-300)[:, None, None]
         Y0, Y1 = X, c * HX - X
         for _ in range(_DEGREE - 1):
-            HY = (MH @ (dz[:, :, None] * (dz[:, :, None] * (M @ (Y1 / dw[:, :, None]))))) / dw[:, :, None]
+            HY = _ct(_ct(dz[:, :, None] ** 2 * (M @ (Y1 / dw[:, :, None]))) @ M) / dw[:, :, None]
             Y0, Y1 = Y1, 2.0 * (c * HY - Y1) - Y0
             nrm = np.linalg.norm(Y1, axis=(1, 2))[:, None, None]
             Y0, Y1 = Y0 / nrm, Y1 / nrm
