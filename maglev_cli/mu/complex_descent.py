@@ -20,6 +20,19 @@ iterating are gathered only once a quarter of them has converged: a gather of th
 64 x 64 matrices costs 2.5 products with them (bench/mu_blocks.py at 64 blocks:
 4.68 -> 4.31 s CPU, the same bounds to 3e-8).
 
+Measured and not taken (issue 17, 64 blocks on 300 frequencies, descent alone): a
+Newton descent (:func:`maglev_cli.mu.descent.newton_stages`) with the exact Hessian
+of this objective (full ``eigh``, Daleckii-Krein terms only for the weighted
+eigenvalues; checked against finite differences to 2e-9) and the subspace objective
+for the line search needs 5.6 Hessians and 10 values per frequency at the 1e-4 test
+(5.3-5.9 s CPU against 4.3-4.4 s here, the bound up to 2.6e-3 higher at 34
+frequencies) or 9 and 14 at 1e-5 (10.6 s against 5.5 s, within 2.8e-4); the same
+Hessian without the full ``eigh`` (the terms off the subspace from one solve with
+``lambda_k I - H`` per weighted eigenvalue, exact to 1e-13) costs as much as the
+``eigh``; quasi-Newton steps preconditioned by the exact Hessian at each stage's
+start take 28 evaluations per frequency, as many as now (the count is not set by
+the curvature), and Newton steps on a stale Hessian end up to 2.8 % higher.
+
 Accuracy: a Ritz pair is accepted when its residual ``|H x - theta x|`` is below
 ``_RTOL`` times ``theta_max`` for every Ritz value that carries weight; rows
 that do not get there in ``_MAX_STEPS`` steps, or whose weighted eigenvalues
