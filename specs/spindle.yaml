@@ -19,14 +19,14 @@ description: >
   lower bound 0.04: the uncertainty channel has eigenvalues +-j r / zeta there) by the certified LMI
   bound on the balanced matrix (maglev_cli/mu/refine_lmi.py). check_zeta re-checks every robust design
   at the former design damping 1e-3 (constant-delta grid and RP mu at the design's gamma). Measured by
-  `bench/spindle.py --beside-zeta 1e-3` (this machine at load 8: the spec's run 331 s wall, 168 s CPU; all
-  designs pass), gamma at zeta = 1e-5 / RP mu upper (lower) / re-check at 1e-3 (worst grid norm, RP mu),
-  beside the same designs solved at zeta = 1e-3 (gamma_opt): r0005 33.62 / 0.959 (0.958) / 31.92, 0.967
-  vs 33.20 (32.87); r001 50.02 / 0.947 (0.947) / 46.86, 0.952 vs 47.89 (47.41); r003 131.2 / 0.944
+  `bench/spindle.py` (this machine at load 1.4: 99 s wall, 99 s CPU; all designs pass) and its
+  `--beside-zeta 1e-3`, gamma at zeta = 1e-5 / RP mu upper (lower) / re-check at 1e-3 (worst grid norm,
+  RP mu), beside the same designs solved at zeta = 1e-3 (gamma_opt): r0005 33.51 / 0.959 (0.959) / 31.92,
+  0.968 vs 33.20 (32.87); r001 50.02 / 0.947 (0.947) / 46.29, 0.952 vs 47.89 (47.41); r003 131.2 / 0.944
   (0.943) / 117.05, 0.945 vs 118.4 (117.23). The designs at 1e-3 re-checked at 1e-5 meet RP too (r001
   0.948, r003 0.953). gamma_opt is not reported at 1e-5 (NaN): a half's regularized minimization ended
   below the level its design solves reached. At 1e-5 the result varies with where the solver stops
-  (r0005 gave 34.85 in another run, r001 58.4 and 64.4 in two runs of that design alone). The drift
+  (r0005 gave 33.6-34.9 in other runs, r001 58.4 and 64.4 in two runs of that design alone). The drift
   simulation of Fig. 7 uses the undamped exosystem (24).
 
 plant:
