@@ -15,10 +15,11 @@ of O(n^2 k), a batched QR of n x k and an eigendecomposition of k x k.  The
 descent moves the point by small steps, so the basis of the last point is one or
 two filtered steps from converged (64 blocks: 8 % of the evaluations accept the
 stored basis, three quarters need one step; 2x faster than the full ``eigh``).
-Products with ``M^H`` are taken as ``(W^H M)^H`` and the matrices of the rows still
-iterating are gathered only once a quarter of them has converged: a gather of the
-64 x 64 matrices costs 2.5 products with them (bench/mu_blocks.py at 64 blocks:
-4.68 -> 4.31 s CPU, the same bounds to 3e-8).
+Products with ``M^H`` are taken as ``(W^H M)^H``, so no copy of ``M^H`` is stored
+or gathered for the rows of a call, and the rows still iterating are gathered into
+a smaller stack only once a quarter of them has converged (bench/mu_blocks.py at
+64 blocks, back to back: 4.68 -> 4.31 s CPU, the same bounds to 3e-8; compaction
+thresholds from 0.5 to 1 alike within the noise of the machine's load).
 
 Measured and not taken (issue 17, 64 blocks on 300 frequencies, descent alone): a
 Newton descent (:func:`maglev_cli.mu.descent.newton_stages`) with the exact Hessian
@@ -76,6 +77,9 @@ _DEGREE = 3
 MANY_TEMPS = TEMPERATURES[1:4]
 MANY_ITERS = 30
 MANY_TOL = 1e-4
+# fraction of the stacked rows still iterating at or below which a subspace step
+# gathers their matrices into a smaller stack (see SubspaceGramObjective._subspace)
+_COMPACT = 0.75
 # weights below this are not computed (as in upper._complex_objective_gram)
 _W_MIN = 1e-14
 
@@ -195,10 +199,10 @@ class SubspaceGramObjective:
         ok = np.zeros(a, dtype=bool)
         f, g, top = np.empty(a), np.empty((a, self.lay.nb)), np.empty(a)
         # ``live`` rows are those whose matrices are in M; ``act`` marks the ones not yet
-        # converged.  Gathering the matrices of the remaining rows costs 2.5 products
-        # with M (64 blocks), so the stack is compacted only once a quarter of it has
-        # converged; until then the converged rows ride along (their results are kept
-        # from the step that converged them).
+        # converged.  Gathering the matrices of the remaining rows costs about half a
+        # product with M, so the stack is compacted only once _COMPACT of it is left;
+        # until then the converged rows ride along (their results are kept from the
+        # step that converged them).
         live = np.arange(a)
         act = np.ones(a, dtype=bool)
         for step in range(_MAX_STEPS):
@@ -229,7 +233,7 @@ class SubspaceGramObjective:
             act &= ~conv
             if not act.any():
                 break
-            if act.sum() <= 0.75 * act.size:
+            if act.sum() <= _COMPACT * act.size:
                 live, M, X, HX, th = live[act], M[act], X[act], HX[act], th[act]
                 act = np.ones(live.size, dtype=bool)
         return ok, (f, g, top)
