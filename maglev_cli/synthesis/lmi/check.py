@@ -13,10 +13,15 @@ LMIs nor their solution:
   full complex performance block, applied to ``diag(I, I/gamma) M(j omega)``.
   A certified lower bound above 1 would disprove the certificate for constant
   delta. An upper bound below 1 proves robust performance for constant delta
-  on the grid. Near a very lightly damped filter resonance (the AMB paper's
-  zeta = 1e-5) both bounds are poor for the repeated real scalar, a known
-  weakness of the D, G bound and of the real power iteration: there the
-  refined delta grid is the informative test, and the gap is reported.
+  on the grid. With a very lightly damped filter (the AMB paper's zeta = 1e-5)
+  mu is large on the whole band the filter's pole sweeps as delta moves, with
+  its peaks just outside the band's ends, and the D, G descent is loose at the
+  band's centre (the uncertainty channel has eigenvalues +-j r / zeta there):
+  the grid gets a uniform band from the lightly damped poles of the delta
+  grid's loops, its peaks are refined by the lower bound, and loose values that
+  could set the peak are lowered by the certified LMI bound of the balanced
+  matrix (:mod:`maglev_cli.mu.refine_lmi`). On the spindle at zeta = 1e-5 the
+  peak gap is then below 0.2 % (it was 1.86 against 0.93 for r = 0.01).
 
 Both test time-invariant delta only. For time-varying delta the certificate
 is the only guarantee (no finite test replaces it).
