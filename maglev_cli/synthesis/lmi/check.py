@@ -314,8 +314,9 @@ def _mixed_bounds(M_rp, rp: BlockStructure, omega: np.ndarray,
         w2, v2 = refine_peaks(lambda w: mu_bounds(M_rp(w), rp, mixed=False).lower, w_all, v_all, rounds=4, tol=1e-4)
         # the mixed bounds where the lower bound comes within 1 % of its peak (the points that can set the
         # peak: the band's edges), on the band's points and those refine_peaks added
-        top = v2 >= 0.99 * v2.max()
-        new = np.setdiff1d(w2[top], omega)
+        cand = np.setdiff1d(w2[v2 >= 0.99 * v2.max()], omega)
+        vals = np.interp(cand, w2, v2)
+        new = np.sort(cand[np.argsort(-vals, kind="stable")[:12]])  # the 12 highest: the descent's cost is per batch
         if new.size:
             more = mu_bounds(M_rp(new), rp, omega=new)
             omega = np.concatenate([omega, new])
