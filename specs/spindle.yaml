@@ -19,8 +19,8 @@ description: >
   lower bound 0.04: the uncertainty channel has eigenvalues +-j r / zeta there) by the certified LMI
   bound on the balanced matrix (maglev_cli/mu/refine_lmi.py). check_zeta re-checks every robust design
   at the former design damping 1e-3 (constant-delta grid and RP mu at the design's gamma). Measured by
-  `bench/spindle.py` (this machine at load 1.4-2.3, four runs: 99-126 s wall, CPU within 1 s of it; all
-  designs pass in each, same gammas in the last three; `maglev design` 119 s wall) and its
+  `bench/spindle.py` (this machine at load 1.4-2.3, three runs: 99-126 s wall, CPU within 1 s of it; all
+  designs pass in each, same gammas in all three; `maglev design` 119 s wall) and its
   `--beside-zeta 1e-3`, gamma at zeta = 1e-5 / RP mu upper (lower) / re-check at 1e-3 (worst grid norm,
   RP mu), beside the same designs solved at zeta = 1e-3 (gamma_opt): r0005 33.51 / 0.959 (0.959) / 31.92,
   0.968 vs 33.20 (32.87); r001 50.02 / 0.947 (0.947) / 46.29, 0.952 vs 47.89 (47.41); r003 131.2 / 0.944
