@@ -33,6 +33,64 @@ def _selectors(structure: BlockStructure, n_z: int, n_w: int):
     return out
 
 
+def fan_tits_doyle_lmi(M: np.ndarray, structure: BlockStructure, *, full_repeated: bool = True,
+                       scale_bound: float = 1e6):
+    """The Fan-Tits-Doyle feasibility LMI of one matrix, compiled once with its level as a parameter.
+
+    Parameters
+    ----------
+    M : ndarray, complex, shape (n_z, n_w)
+        The matrix seen by Delta at one frequency.
+    structure : BlockStructure
+        Its block structure (real blocks get G).
+    full_repeated : bool
+        Full Hermitian D and G on repeated scalar blocks (False: ``d I`` and ``g I``).
+    scale_bound : float
+        ``I <= D <= scale_bound I`` and ``|G| <= scale_bound``.
+
+    Returns
+    -------
+    problem : cvxpy.Problem
+        Feasibility of ``M^H D_z M + j (G M - M^H G^H) - beta^2 D_w < 0`` (a margin of 1e-9).
+    beta2 : cvxpy.Parameter
+        The level ``beta^2``, to set before each solve.
+    Dz, Dw, G : cvxpy expressions (or constant arrays)
+        The scalings, read after a solve (``.value``).
+    """
+    n_z, n_w = M.shape
+    Dz = np.zeros((n_z, n_z))
+    Dw = np.zeros((n_w, n_w))
+    G = np.zeros((n_w, n_z))
+    cons = []
+    for b, Pz, Pw in _selectors(structure, n_z, n_w):
+        rz = Pz.shape[0]
+        if b.is_scalar and rz > 1 and full_repeated:
+            X = cp.Variable((rz, rz), hermitian=True)
+            cons += [X >> np.eye(rz), X << scale_bound * np.eye(rz)]
+            Dz = Dz + Pz.T @ X @ Pz
+            Dw = Dw + Pw.T @ X @ Pw
+        else:
+            x = cp.Variable()
+            cons += [x >= 1.0, x <= scale_bound]
+            Dz = Dz + x * (Pz.T @ Pz)
+            Dw = Dw + x * (Pw.T @ Pw)
+        if b.is_real:
+            if rz > 1 and full_repeated:
+                Gb = cp.Variable((rz, rz), hermitian=True)
+                cons += [Gb << scale_bound * np.eye(rz), Gb >> -scale_bound * np.eye(rz)]
+            else:
+                g = cp.Variable()
+                cons += [cp.abs(g) <= scale_bound]
+                Gb = g * np.eye(rz)
+            G = G + Pw.T @ Gb @ Pz
+    MH = M.conj().T
+    beta2 = cp.Parameter(nonneg=True)  # one compiled problem for every level
+    Gh = G.H if isinstance(G, cp.Expression) else G.T
+    L = MH @ Dz @ M + 1j * (G @ M - MH @ Gh) - beta2 * Dw
+    problem = cp.Problem(cp.Minimize(0), cons + [(L + L.H) / 2 << -1e-9 * np.eye(n_w)])
+    return problem, beta2, Dz, Dw, G
+
+
 def lmi_mixed_upper(
     M: np.ndarray,
     structure: BlockStructure,
@@ -69,37 +127,8 @@ def lmi_mixed_upper(
         is not certified.
     """
     M = np.asarray(M, dtype=complex)
-    n_z, n_w = M.shape
-    sel = _selectors(structure, n_z, n_w)
-    Dz = np.zeros((n_z, n_z))
-    Dw = np.zeros((n_w, n_w))
-    G = np.zeros((n_w, n_z))
-    cons = []
-    for b, Pz, Pw in sel:
-        rz = Pz.shape[0]
-        if b.is_scalar and rz > 1 and full_repeated:
-            X = cp.Variable((rz, rz), hermitian=True)
-            cons += [X >> np.eye(rz), X << scale_bound * np.eye(rz)]
-            Dz = Dz + Pz.T @ X @ Pz
-            Dw = Dw + Pw.T @ X @ Pw
-        else:
-            x = cp.Variable()
-            cons += [x >= 1.0, x <= scale_bound]
-            Dz = Dz + x * (Pz.T @ Pz)
-            Dw = Dw + x * (Pw.T @ Pw)
-        if b.is_real:
-            if rz > 1 and full_repeated:
-                Gb = cp.Variable((rz, rz), hermitian=True)
-                cons += [Gb << scale_bound * np.eye(rz), Gb >> -scale_bound * np.eye(rz)]
-            else:
-                g = cp.Variable()
-                cons += [cp.abs(g) <= scale_bound]
-                Gb = g * np.eye(rz)
-            G = G + Pw.T @ Gb @ Pz
+    prob, beta2, Dz, Dw, G = fan_tits_doyle_lmi(M, structure, full_repeated=full_repeated, scale_bound=scale_bound)
     MH = M.conj().T
-    beta2 = cp.Parameter(nonneg=True)  # one compiled problem for the whole bisection
-    L = MH @ Dz @ M + 1j * (G @ M - MH @ G.H if isinstance(G, cp.Expression) else G @ M - MH @ G.T) - beta2 * Dw
-    prob = cp.Problem(cp.Minimize(0), cons + [(L + L.H) / 2 << -1e-9 * np.eye(n_w)])
 
     def certified(beta: float) -> bool:
         beta2.value = beta**2

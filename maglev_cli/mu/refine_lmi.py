@@ -30,7 +30,7 @@ import time
 import cvxpy as cp
 import numpy as np
 
-from maglev_cli.mu.lmi_bound import _selectors
+from maglev_cli.mu.lmi_bound import fan_tits_doyle_lmi
 from maglev_cli.uncertainty import BlockStructure
 
 # The allowance for rounding in the eigenvalue test: this many unit roundoffs times the size
@@ -144,39 +144,8 @@ class _BalancedLMI:
 
     def __init__(self, M: np.ndarray, structure: BlockStructure, scale_bound: float = 1e6):
         self.M = M
-        n_z, n_w = M.shape
-        Dz = np.zeros((n_z, n_z))
-        Dw = np.zeros((n_w, n_w))
-        G = np.zeros((n_w, n_z))
-        cons = []
-        for b, Pz, Pw in _selectors(structure, n_z, n_w):
-            rz = Pz.shape[0]
-            if b.is_scalar and rz > 1:
-                X = cp.Variable((rz, rz), hermitian=True)
-                cons += [X >> np.eye(rz), X << scale_bound * np.eye(rz)]
-                Dz = Dz + Pz.T @ X @ Pz
-                Dw = Dw + Pw.T @ X @ Pw
-            else:
-                x = cp.Variable()
-                cons += [x >= 1.0, x <= scale_bound]
-                Dz = Dz + x * (Pz.T @ Pz)
-                Dw = Dw + x * (Pw.T @ Pw)
-            if b.is_real:
-                if rz > 1:
-                    Gb = cp.Variable((rz, rz), hermitian=True)
-                    cons += [Gb << scale_bound * np.eye(rz), Gb >> -scale_bound * np.eye(rz)]
-                else:
-                    g = cp.Variable()
-                    cons += [cp.abs(g) <= scale_bound]
-                    Gb = g * np.eye(rz)
-                G = G + Pw.T @ Gb @ Pz
-        MH = M.conj().T
-        self.beta2 = cp.Parameter(nonneg=True)
-        Gh = G.H if isinstance(G, cp.Expression) else G.T
-        L = MH @ Dz @ M + 1j * (G @ M - MH @ Gh) - self.beta2 * Dw
-        self.Dz, self.Dw, self.G = Dz, Dw, G
+        self.problem, self.beta2, self.Dz, self.Dw, self.G = fan_tits_doyle_lmi(M, structure, scale_bound=scale_bound)
         self.best, self.scalings = float("inf"), None  # the best proven level and its (Dz, Dw, G)
-        self.problem = cp.Problem(cp.Minimize(0), cons + [(L + L.H) / 2 << -1e-9 * np.eye(n_w)])
 
     def level(self, beta: float, time_limit: float) -> float:
         """Certified bound from the solver's scalings at level ``beta`` (``inf`` when not solved)."""
