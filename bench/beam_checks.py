@@ -3,6 +3,7 @@
 Run: .venv/bin/python bench/beam_checks.py
 """
 
+import maglev_cli  # noqa: F401  (first: it pins BLAS to one thread before numpy loads)
 import numpy as np
 
 from maglev_cli.model.build import build_generalized_plant, build_plant

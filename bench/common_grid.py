@@ -32,6 +32,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import maglev_cli  # noqa: F401  (first: it pins BLAS to one thread before numpy loads)
 import control as ct
 import numpy as np
 import slycot

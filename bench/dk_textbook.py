@@ -21,6 +21,7 @@ from __future__ import annotations
 import sys
 import time
 
+import maglev_cli  # noqa: F401  (first: it pins BLAS to one thread before numpy loads)
 import control as ct
 import numpy as np
 

@@ -34,6 +34,7 @@ import time
 import traceback
 import warnings
 
+import maglev_cli  # noqa: F401  (first: it pins BLAS to one thread before numpy loads)
 import numpy as np
 
 

@@ -18,6 +18,7 @@ import argparse
 import os
 import time
 
+import maglev_cli  # noqa: F401  (first: it pins BLAS to one thread before numpy loads)
 import numpy as np
 
 from maglev_cli.errors import MaglevError

@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 import time
 
+import maglev_cli  # noqa: F401  (first: it pins BLAS to one thread before numpy loads)
 import numpy as np
 import yaml
 

@@ -40,6 +40,7 @@ import traceback
 from importlib import metadata
 from pathlib import Path
 
+import maglev_cli  # noqa: F401  (first: it pins BLAS to one thread before numpy loads)
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 
+import maglev_cli  # noqa: F401  (first: it pins BLAS to one thread before numpy loads)
 import numpy as np
 from scipy.optimize import minimize
 
