@@ -131,6 +131,34 @@ def discrete_frequency_response(sys_dt, omega) -> np.ndarray:
     return response_at(A, B, C, D, np.exp(1j * omega * dt))
 
 
+def poles_above_nyquist(sys, dt: float) -> np.ndarray:
+    """Poles of a continuous system faster than the Nyquist frequency ``pi / dt``, fastest first.
+
+    Tustin maps ``s = (2 / dt) (z - 1) / (z + 1)``: a pole at ``|s| >> 2 / dt`` lands near
+    ``z = -1``, where the discrete controller's response no longer resembles the continuous one
+    (frequency warping ``omega_d = (2 / dt) arctan(omega dt / 2)``), so the sampled loop's
+    robustness can differ from the continuous design's by far more than the sampling alone.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        The continuous system (a controller).
+    dt : float
+        Sample time (s).
+
+    Returns
+    -------
+    ndarray, complex
+        Those poles, sorted by decreasing modulus (empty when there are none).
+    """
+    A = np.asarray(sys.A, dtype=float)
+    if A.size == 0:
+        return np.zeros(0, dtype=complex)
+    poles = np.linalg.eigvals(A)
+    fast = poles[np.abs(poles) > np.pi / _check_dt(dt)]
+    return fast[np.argsort(-np.abs(fast))]
+
+
 def tustin(sys, dt: float, prewarp_omega: float | None = None) -> control.StateSpace:
     """Bilinear (Tustin) discretization, optionally prewarped.
 
