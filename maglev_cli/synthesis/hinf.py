@@ -497,6 +497,14 @@ def _levelset_norm(cl: ct.StateSpace, rel_tol: float = 1e-7, max_iterations: int
     return None
 
 
+def _not_converged(lo: float, hi: float, max_steps: int) -> SynthesisError:
+    """The error of a gamma search whose bracket [lo, hi] is still wider than its tolerance after max_steps."""
+    return SynthesisError(
+        f"gamma bisection did not converge in {max_steps} steps (bracket [{lo:.6g}, {hi:.6g}]); "
+        "raise max_bisection_steps or gamma_tolerance"
+    )
+
+
 def _bounded_search(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_steps: int):
     """The search above ``_BOUNDED_SEARCH_ORDER`` states: (gamma_opt, steps, why), to ``tolerance`` relative.
 
@@ -618,10 +626,7 @@ def _bounded_search(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_
         evaluate(math.exp(t))
         stalls = stalls + 1 if math.log(hi / lo) > 0.6 * w else 0
     if math.log(hi / lo) > tolerance:
-        raise SynthesisError(
-            f"gamma bisection did not converge in {max_steps} steps (bracket [{lo:.6g}, {hi:.6g}]); "
-            "raise max_bisection_steps or gamma_tolerance"
-        )
+        raise _not_converged(lo, hi, max_steps)
     return hi, steps, last_why
 
 
@@ -717,10 +722,7 @@ def _secant_search(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
         evaluate(math.exp(t))
         stalls = stalls + 1 if math.log(hi / lo) > 0.6 * w else 0
     if math.log(hi / lo) > tolerance:
-        raise SynthesisError(
-            f"gamma bisection did not converge in {max_steps} steps (bracket [{lo:.6g}, {hi:.6g}]); "
-            "raise max_bisection_steps or gamma_tolerance"
-        )
+        raise _not_converged(lo, hi, max_steps)
     return hi, steps, last_why
 
 
@@ -929,10 +931,7 @@ def _verified_search(P, n_y: int, n_u: int, attempt, gamma_margin: float, gamma_
         else:
             lo = mid
     if hi / lo - 1.0 > gamma_tolerance:
-        raise SynthesisError(
-            f"gamma bisection did not converge in {max_steps} steps (bracket [{lo:.6g}, {hi:.6g}]); "
-            "raise max_bisection_steps or gamma_tolerance"
-        )
+        raise _not_converged(lo, hi, max_steps)
     gamma_opt = hi
     g = gamma_opt * (1.0 + gamma_margin)
     K, why, worst, norm = attempt(g)
