@@ -201,20 +201,17 @@ def test_sampled_loop_rejects_mismatched_sample_time():
 
 def test_poles_above_nyquist_and_the_design_note():
     """Poles beyond pi/dt are listed fastest first; the design note needs them AND a >10 % rise of mu."""
-    from types import SimpleNamespace
-
-    from maglev_cli.pipeline.design import fast_pole_note
-    from maglev_cli.post.discretize import poles_above_nyquist
+    from maglev_cli.post.discretize import fast_pole_note, poles_above_nyquist
 
     dt = 1e-4  # pi/dt = 31416 rad/s
     K = control.ss(np.diag([-1e7, -1e3, -1e5]), np.ones((3, 1)), np.ones((1, 3)), 0.0)
     fast = poles_above_nyquist(K, dt)
     np.testing.assert_allclose(np.abs(fast), [1e7, 1e5])  # the independent count: |p| > pi/dt
     assert poles_above_nyquist(control.ss([], [], [], 1.0), dt).size == 0
-    mu = lambda v: SimpleNamespace(mu_peak=v)  # noqa: E731
+    mu = float
     note = fast_pole_note(K, dt, mu(0.66), mu(4.15))
     assert note is not None and "2 poles above the Nyquist frequency" in note and "1e+07" in note
     assert fast_pole_note(K, dt, mu(0.66), mu(0.70)) is None  # rise below 10 %: fast poles alone are no news
     slow = control.ss(np.diag([-1e3]), [[1.0]], [[1.0]], 0.0)
     assert fast_pole_note(slow, dt, mu(0.66), mu(4.15)) is None  # no fast pole: the cause is elsewhere
-    assert fast_pole_note(K, dt, None, mu(4.15)) is None
+    assert fast_pole_note(K, dt, float("nan"), mu(4.15)) is None  # no continuous mu to compare with

@@ -20,7 +20,7 @@ from maglev_cli.model.lti import lti_system
 from maglev_cli.model.parametric import UncertainParameter
 from maglev_cli.model.plants import PlantModel
 from maglev_cli.pipeline.methods import METHODS, MethodInputs, synthesize, zeta_check
-from maglev_cli.post.discretize import poles_above_nyquist
+from maglev_cli.post.discretize import fast_pole_note
 from maglev_cli.pipeline.stages import (discretize_stage, reduce_loop_shaping_stage, reduce_stage, simulate_stage,
                                         simulation_plants)
 from maglev_cli.progress import Progress, quiet, timed
@@ -157,8 +157,9 @@ def run_design(
                 messages.append(
                     f"sampled-data stability differs between the plant loop ({disc.attrs.get('sampled_loop_stable')}) "
                     f"and the generalized plant loop ({vd.closed_loop_stable}); check the weights' discretization")
-        note = fast_pole_note(source, design.discretize.dt, verification.get("reduced" if source is not K else "full"),
-                              verification.get("discrete"))
+        continuous, discrete = verification.get("reduced" if source is not K else "full"), verification.get("discrete")
+        note = fast_pole_note(source, design.discretize.dt, continuous.mu_peak, discrete.mu_peak) \
+            if continuous is not None and discrete is not None else None
         if note:
             messages.append(note)
             progress("  note: " + note)
@@ -350,44 +351,3 @@ def analyze_reference(spec: Spec, name: str, gp: GeneralizedPlant) -> ReferenceR
     for study in applicable(spec):
         result = study.run_reference(spec, result)
     return result
-
-
-# A sampled loop's mu this much above the continuous one is worth a pointer to its likely cause.
-_DISCRETE_MU_RISE = 0.10
-
-
-def fast_pole_note(K, dt: float, continuous, discrete) -> str | None:
-    """A message when the sampled loop's mu rose by over 10 % and the controller has poles above pi/dt.
-
-    Tustin maps such poles near z = -1, where the discrete controller no longer follows the
-    continuous one; that is the usual cause of a large rise (``specs/amb_axis.yaml``'s dk design:
-    a pole at 1e7 rad/s at dt = 100 us, mu 0.73 for the reduced controller, 4.15 sampled). Fast poles alone are
-    not reported: the ball's dk controller has one 12x above pi/dt and its sampled mu is unchanged.
-
-    Parameters
-    ----------
-    K : control.StateSpace
-        The continuous controller that was discretized.
-    dt : float
-        Sample time (s).
-    continuous, discrete : VerificationResult or None
-        The mu verification of K and of its discrete version (None: no note).
-
-    Returns
-    -------
-    str or None
-        The message, or None.
-    """
-    if continuous is None or discrete is None:
-        return None
-    mu_c, mu_d = continuous.mu_peak, discrete.mu_peak
-    if not (np.isfinite(mu_c) and np.isfinite(mu_d)) or mu_d <= (1 + _DISCRETE_MU_RISE) * mu_c:
-        return None
-    fast = poles_above_nyquist(K, dt)
-    if fast.size == 0:
-        return None
-    return (f"the sampled loop's mu {mu_d:.4g} is {mu_d / mu_c:.3g}x the continuous {mu_c:.4g}; the controller "
-            f"has {fast.size} pole{'s' if fast.size > 1 else ''} above the Nyquist frequency pi/dt = "
-            f"{np.pi / dt:.4g} rad/s (fastest |p| = {abs(fast[0]):.4g} rad/s), which Tustin maps near z = -1: "
-            "add a roll-off below pi/dt to the control weight, reduce the controller further, or shorten "
-            "discretize.dt")

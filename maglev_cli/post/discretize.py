@@ -159,6 +159,46 @@ def poles_above_nyquist(sys, dt: float) -> np.ndarray:
     return fast[np.argsort(-np.abs(fast))]
 
 
+# A sampled loop's mu this much above the continuous one is worth a pointer to its likely cause.
+_DISCRETE_MU_RISE = 0.10
+
+
+def fast_pole_note(K, dt: float, mu_continuous: float, mu_discrete: float) -> str | None:
+    """A message when the sampled loop's mu rose by over 10 % and the controller has poles above pi/dt.
+
+    Tustin maps such poles near z = -1, where the discrete controller no longer follows the
+    continuous one; that is the usual cause of a large rise (``specs/amb_axis.yaml``'s dk design:
+    a pole at 1e7 rad/s at dt = 100 us, mu 0.73 for the reduced controller, 4.15 sampled). Fast
+    poles alone are not reported: the ball's dk controller has one 12x above pi/dt and its sampled
+    mu is unchanged.
+
+    Parameters
+    ----------
+    K : control.StateSpace
+        The continuous controller that was discretized.
+    dt : float
+        Sample time (s).
+    mu_continuous, mu_discrete : float
+        The mu peaks of K's loop and of its sampled loop.
+
+    Returns
+    -------
+    str or None
+        The message, or None.
+    """
+    mu_c, mu_d = float(mu_continuous), float(mu_discrete)
+    if not (np.isfinite(mu_c) and np.isfinite(mu_d)) or mu_d <= (1 + _DISCRETE_MU_RISE) * mu_c:
+        return None
+    fast = poles_above_nyquist(K, dt)
+    if fast.size == 0:
+        return None
+    return (f"the sampled loop's mu {mu_d:.4g} is {mu_d / mu_c:.3g}x the continuous {mu_c:.4g}; the controller "
+            f"has {fast.size} pole{'s' if fast.size > 1 else ''} above the Nyquist frequency pi/dt = "
+            f"{np.pi / dt:.4g} rad/s (fastest |p| = {abs(fast[0]):.4g} rad/s), which Tustin maps near z = -1: "
+            "add a roll-off below pi/dt to the control weight, reduce the controller further, or shorten "
+            "discretize.dt")
+
+
 def tustin(sys, dt: float, prewarp_omega: float | None = None) -> control.StateSpace:
     """Bilinear (Tustin) discretization, optionally prewarped.
 
