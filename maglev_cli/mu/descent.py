@@ -21,6 +21,8 @@ from maglev_cli.mu.common import TEMPERATURES
 
 # grids shorter than this are optimized in one pass (no coarse grid)
 _MIN_WARM_GRID = 32
+# spacing of the first grid level of warm_started_descent(levels=True) (a power of 2)
+_LEVEL_SPACING = 16
 # Newton stages: at most _NEWTON_BACKTRACKS trial steps per iteration, each
 # _NEWTON_SHRINK times the last; at a new temperature the per-row step bound is
 # multiplied by _NEWTON_STAGE_RAD (the minimizer moves little; a full step from the
@@ -77,9 +79,10 @@ def bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURE
         return best_p, best
     Hinv = np.broadcast_to(np.eye(k), (A, k, k)).copy()
     fresh = np.ones(A, dtype=bool)  # Hinv not yet scaled by a first curvature pair
-    for t in temperatures:
-        f, g, ex = fun(all_idx, p, t)
-        _keep_best(best_p, best, all_idx, p, ex)
+    for stage, t in enumerate(temperatures):
+        if stage:  # (the first stage starts from the evaluation above, at the same point and t)
+            f, g, ex = fun(all_idx, p, t)
+            _keep_best(best_p, best, all_idx, p, ex)
         active = best >= stop_below
         for _ in range(max_iter):
             idx = np.flatnonzero(active)
@@ -162,7 +165,7 @@ def _keep_best(best_p, best, idx, p, ex):
 
 
 def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=-np.inf, temperatures=TEMPERATURES,
-                         stages=None, values=None):
+                         stages=None, values=None, levels=False):
     """Minimize on every 8th grid point, then on the rest from the better of p0 and
     the interpolated coarse solution (scalings vary smoothly along a dense grid).
 
@@ -193,6 +196,11 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
     values : callable, optional
         ``values(idx, p, t) -> (f_smooth, exact)`` on grid rows, for
         :func:`newton_stages`' line search and the choice of start below.
+    levels : bool
+        Refine the grid by halving the spacing (every 16th point, then every 8th,
+        ..., all), each new point started from the interpolation of its nearer
+        finished neighbours at the last two temperatures (see :func:`_grid_levels`),
+        instead of one pass from the coarse grid with the choice of start.
 
     Returns
     -------
@@ -216,6 +224,8 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
     if F < _MIN_WARM_GRID:
         return stages(fun, p0, free, tol, max_iter, step_max, temperatures, stop_below=stop_below,
                       **sub(np.arange(F)))[0]
+    if levels:
+        return _grid_levels(fun, p0, free, tol, max_iter, step_max, stop_below, temperatures, stages, sub)
     coarse = np.unique(np.r_[np.arange(0, F, 8), F - 1])
     pc, _ = stages(lambda idx, p, t: fun(coarse[idx], p, t), p0[coarse], free, tol, max_iter, step_max,
                     temperatures, stop_below=stop_below[coarse], **sub(coarse))
@@ -235,6 +245,41 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
         if rows.size:
             p[rows], _ = stages(lambda idx, q, t, rows=rows: fun(rows[idx], q, t), start, free, tol, max_iter,
                                  step_max, temperatures=temps, stop_below=stop_below[rows], **sub(rows))
+    return p
+
+
+def _grid_levels(fun, p0, free, tol, max_iter, step_max, stop_below, temperatures, stages, sub):
+    """:func:`warm_started_descent` by grid levels: every 16th point, then every 8th, 4th, 2nd, all.
+
+    The first level runs the whole schedule from ``p0``; each later level starts its
+    new points from the linear interpolation of the finished points, which are then
+    half as far away as at the level before, and runs the last two temperatures only.
+    With many blocks (64 on 300 frequencies, bench/mu_blocks.py) the starts are close
+    enough that the descent takes 19 objective rows per frequency instead of 29 (a
+    first level of every 8th point: 21, of every 32nd: 19 in more, smaller calls),
+    the bounds within 6e-4 (relative) of the one-pass schedule; no comparison with
+    the own start (one evaluation per point) is made.  Arguments as in
+    :func:`warm_started_descent` (``sub(rows)``: the stage keywords for the grid rows
+    ``rows``).
+    """
+    F = p0.shape[0]
+    grid = np.arange(F)
+    done = np.zeros(F, dtype=bool)
+    p = p0.copy()
+    rows = np.unique(np.r_[np.arange(0, F, _LEVEL_SPACING), F - 1])
+    p[rows], _ = stages(lambda idx, q, t: fun(rows[idx], q, t), p0[rows], free, tol, max_iter, step_max,
+                        temperatures, stop_below=stop_below[rows], **sub(rows))
+    done[rows] = True
+    step = _LEVEL_SPACING // 2
+    while step >= 1:
+        rows = np.flatnonzero((grid % step == 0) & ~done)
+        if rows.size:
+            have = np.flatnonzero(done)
+            start = np.stack([np.interp(rows, have, p[have, j]) for j in range(p0.shape[1])], axis=1)
+            p[rows], _ = stages(lambda idx, q, t, rows=rows: fun(rows[idx], q, t), start, free, tol, max_iter,
+                                step_max, temperatures=temperatures[-2:], stop_below=stop_below[rows], **sub(rows))
+            done[rows] = True
+        step //= 2
     return p
 
 

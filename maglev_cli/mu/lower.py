@@ -35,6 +35,14 @@ _PRUNE = 1e-4
 _COARSE = 0.25
 # the power iteration only proposes starts for the real-block Newton steps
 _REAL_POWER_ITERS = 20
+# With many blocks, rows that have not settled after this many power-iteration steps
+# are cycling (64 blocks on 300 frequencies, bench/mu_blocks.py: from 200 to 60 steps
+# the first lower bound's sum over the grid changes by 1e-6 (relative), its smallest
+# ratio to the upper bound not at all, and the first bound takes 0.32 s instead of 0.43)
+_MANY_POWER_ITERS = 60
+# fraction of the power iteration's stacked rows still iterating at or below which the
+# stack is gathered anew (see _power_iteration)
+_COMPACT = 0.5
 
 
 def _scalar_inner(a, w, lay):
@@ -50,18 +58,22 @@ def _phase(c):
 
 def _z_side(a, w, q, lay):
     """z from a (z-space) and w (w-space): z_j = Delta_j^H w_j for the Delta aligned with a, w."""
-    eps = 1e-300
-    ratio = blk_norm(w, lay.Ew) / (blk_norm(a, lay.Ez) + eps)  # |w_j| / |a_j|
-    z = np.where(lay.full_z, a * (ratio @ lay.Ez.T), 0.0)
+    if lay.is_full.any():
+        ratio = blk_norm(w, lay.Ew) / (blk_norm(a, lay.Ez) + 1e-300)  # |w_j| / |a_j|
+        z = np.where(lay.full_z, a * (ratio @ lay.Ez.T), 0.0)
+    else:  # (scalar blocks only: the block norms are not needed)
+        z = np.zeros(a.shape, dtype=np.result_type(a, w, q))
     z[..., lay.zi] = np.conj(q @ lay.Es.T) * w[..., lay.wi]
     return z
 
 
 def _w_side(a, w, q, lay):
     """b = Delta a for the Delta aligned with a, w: b_j = (|a_j|/|w_j|) w_j, or q_j a_j."""
-    eps = 1e-300
-    ratio = blk_norm(a, lay.Ez) / (blk_norm(w, lay.Ew) + eps)
-    b = np.where(lay.full_w, w * (ratio @ lay.Ew.T), 0.0)
+    if lay.is_full.any():
+        ratio = blk_norm(a, lay.Ez) / (blk_norm(w, lay.Ew) + 1e-300)
+        b = np.where(lay.full_w, w * (ratio @ lay.Ew.T), 0.0)
+    else:
+        b = np.zeros(w.shape, dtype=np.result_type(a, w, q))
     b[..., lay.wi] = (q @ lay.Es.T) * a[..., lay.zi]
     return b
 
@@ -100,6 +112,7 @@ def _power_iteration(M, lay, fidx, b, w, tol, max_iter):
     MHr = np.conj(np.swapaxes(Mr, 1, 2))
     beta_old = np.zeros(R)
     calm = np.zeros(R, dtype=int)
+    live = np.ones(R, dtype=bool)  # rows of the working arrays still iterating
     for _ in range(max_iter):
         z = _z_side(a, w, q, lay)
         w, _ = normalize(matvec(MHr, z))
@@ -110,16 +123,28 @@ def _power_iteration(M, lay, fidx, b, w, tol, max_iter):
         small = np.abs(beta - beta_old) <= tol * np.maximum(beta, 1e-300)
         calm = np.where(small, calm + 1, 0)
         beta_old = beta
-        done = calm >= 2
+        done = (calm >= 2) & live
         if done.any():
             out_a[rows[done]], out_w[rows[done]], out_q[rows[done]] = a[done], w[done], q[done]
-            keep = ~done
-            rows, a, w, q, Mr, MHr, beta_old, calm = (
-                rows[keep], a[keep], w[keep], q[keep], Mr[keep], MHr[keep], beta_old[keep], calm[keep])
-            if rows.size == 0:
+            live &= ~done
+            if not live.any():
                 break
-    out_a[rows], out_w[rows], out_q[rows] = a, w, q
+            # Gathering the remaining rows' matrices copies two (R, n, n) stacks, so the
+            # finished rows ride along (their results are stored) until half are done.
+            if live.sum() <= _COMPACT * live.size:
+                rows, a, w, q, Mr, MHr, beta_old, calm = (
+                    rows[live], a[live], w[live], q[live], Mr[live], MHr[live], beta_old[live], calm[live])
+                live = np.ones(rows.size, dtype=bool)
+    out_a[rows[live]], out_w[rows[live]], out_q[rows[live]] = a[live], w[live], q[live]
     return out_a, out_w, out_q
+
+
+def _power_iters(lay, max_iter):
+    """The power iteration's step bound for the structure: at most 20 with real blocks (they
+    only propose starts for the Newton steps), 60 with many blocks, else ``max_iter``."""
+    if lay.any_real:
+        return min(max_iter, _REAL_POWER_ITERS)
+    return min(max_iter, _MANY_POWER_ITERS) if many_blocks(lay) else max_iter
 
 
 def _delta_from(a, w, q, lay):
@@ -174,7 +199,11 @@ def _certify_tracked(M, lay, fidx, delta, a, w):
     not converge get the full eigendecomposition.  The tracked eigenvalue need not be
     the largest: the bound it certifies is valid either way.
     """
-    A = M[fidx] @ delta
+    if lay.is_full.any():
+        A = M[fidx] @ delta
+    else:  # scalar blocks: Delta has one entry per column, M Delta scales M's columns (O(n^2), not a product)
+        A = np.zeros((fidx.size, lay.nz, lay.nz), dtype=complex)
+        A[:, :, lay.zi] = M[fidx][:, :, lay.wi] * delta[:, lay.wi, lay.zi][:, None, :]
     z = matvec(np.conj(np.swapaxes(delta, -1, -2)), w)
     Aa = matvec(A, a)
     za = np.sum(np.conj(z) * a, axis=-1)
@@ -231,7 +260,7 @@ def initial_lower(M, lay, start, tol, max_iter):
     F = M.shape[0]
     fidx = np.arange(F)
     # with real blocks the iteration only proposes starting points for the Newton steps
-    max_iter = min(max_iter, _REAL_POWER_ITERS) if lay.any_real else max_iter
+    max_iter = _power_iters(lay, max_iter)
     a, w, q = _power_iteration(M, lay, fidx, start[0], start[1], tol, max_iter)
     if lay.any_real:
         lo, wo, pair = certify_real(M, lay, fidx, _delta_from(a, w, q, lay))
@@ -288,7 +317,7 @@ def refine_lower(M, lay, upper, lo, wo, vecs, tol, max_iter):
         x, y = pair[1].copy(), pair[2].copy()
         if F > 1:
             _continue_along_grid(M, lay, upper, lo, wo, x, y, np.flatnonzero(lo > 0), tol)
-    max_iter = min(max_iter, _REAL_POWER_ITERS) if real else max_iter
+    max_iter = _power_iters(lay, max_iter)
     room = lo < (1.0 - 10 * tol) * upper
     if real and F > 1:
         # Restarts where they can raise the peak (upper bound above the best certified
