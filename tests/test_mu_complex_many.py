@@ -166,3 +166,41 @@ def test_stale_subspace_is_caught_by_the_exact_bound(monkeypatch):
     assert redescended, "no row was re-descended on the full objective"
     np.testing.assert_allclose(up, np.linalg.norm(scale(M, lay, x), 2, axis=(1, 2)), rtol=1e-12)
     assert np.all(up <= good * 1.01)
+
+
+def _smooth_response(rng, n, F):
+    """Frequency response of a random stable system with n inputs and outputs on F points:
+    the scalings vary smoothly along the grid, as the grid levels of the descent assume."""
+    k = 8
+    poles = -np.logspace(-1, 2, k) * (1 + 0.3j * rng.standard_normal(k))
+    B, C = _crandn(rng, k, n), _crandn(rng, n, k)
+    s = 1j * np.logspace(-2, 3, F)
+    return np.einsum("ik,fk,kj->fij", C, 1.0 / (s[:, None] - poles[None, :]), B) + 0.05 * _crandn(rng, 1, n, n)
+
+
+def test_grid_levels_and_borrowed_bases_against_a_long_full_descent(monkeypatch):
+    # 40 frequencies (>= 32): the descent by grid levels, each new row's basis borrowed from
+    # its nearest finished row; the bound within 1e-3 of a long five-stage descent on the
+    # full objective (the accuracy of the one-pass schedule, test above), and most rows
+    # never need the full eigendecomposition
+    rng = np.random.default_rng(11)
+    F = 40
+    M = _smooth_response(rng, N, F)
+    lay = Layout(_cs(N))
+    calls = []
+    orig = SubspaceGramObjective._full
+
+    def counted(self, rows, *args):
+        calls.append(rows.size)
+        return orig(self, rows, *args)
+    monkeypatch.setattr(SubspaceGramObjective, "_full", counted)
+    x, _, up, _ = many_block_upper(M, lay, 1e-6, 200)
+    np.testing.assert_allclose(up, np.linalg.norm(scale(M, lay, x), 2, axis=(1, 2)), rtol=1e-12)
+    free = np.ones(N, bool)
+    free[-1] = False
+    _, best = bfgs_stages(lambda idx, q, t: _complex_objective_gram(M[idx], lay, q, t), _osborne(M, lay), free,
+                          1e-9, 150, 2.0, temperatures=TEMPERATURES)
+    ref = np.sqrt(np.exp(best))
+    assert np.all(up >= ref * (1 - 1e-3)) and np.all(up <= ref * (1 + 1e-3))
+    # the first level (every 16th point and the last: 4 rows) has no neighbour to borrow from
+    assert sum(calls) < F // 2, calls
