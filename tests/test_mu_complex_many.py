@@ -204,3 +204,21 @@ def test_grid_levels_and_borrowed_bases_against_a_long_full_descent(monkeypatch)
     assert np.all(up >= ref * (1 - 1e-3)) and np.all(up <= ref * (1 + 1e-3))
     # the first level (every 16th point and the last: 4 rows) has no neighbour to borrow from
     assert sum(calls) < F // 2, calls
+
+
+def test_right_inverse_iteration_finds_the_eigenvalue_near_the_shift():
+    # independent reference: numpy's eigvals; the start is the exact eigenvector plus
+    # a perturbation of 1e-3 and the shift the eigenvalue moved by 1e-3, as after a
+    # power iteration converged to 1e-6 in beta
+    from maglev_cli.mu.lower import _right_inverse_iteration
+    rng = np.random.default_rng(3)
+    R, n = 20, 30
+    A = _crandn(rng, R, n, n)
+    lam, V = np.linalg.eig(A)
+    k = np.argmax(np.abs(lam), axis=1)
+    lam_k = lam[np.arange(R), k]
+    x0 = V[np.arange(R), :, k] + 1e-3 * _crandn(rng, R, n)
+    x0 /= np.linalg.norm(x0, axis=1, keepdims=True)
+    got, ok = _right_inverse_iteration(A, lam_k * (1 + 1e-3), x0)
+    assert np.all(ok)
+    np.testing.assert_allclose(got, lam_k, rtol=1e-10)

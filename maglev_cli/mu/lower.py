@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from maglev_cli.mu.common import blk_norm, many_blocks, matvec, normalize, struct_norm
-from maglev_cli.mu.real import _inverse_iteration, certify_real
+from maglev_cli.mu.real import certify_real
 
 _N_RANDOM_STARTS = 3
 _N_RANDOM_STARTS_MANY = 1
@@ -191,13 +191,13 @@ def _certify_tracked(M, lay, fidx, delta, a, w):
     """:func:`_certify` from the eigenpair the power iteration converged to.
 
     At its fixed point M Delta a = beta a and z^H M Delta = beta z^H (z = Delta^H w), so
-    (beta, a, z) is nearly an eigenpair of M Delta; two-sided inverse iteration
-    (:func:`maglev_cli.mu.real._inverse_iteration`) makes it one to a residual of
-    1e-12 |M Delta|_F, an exact eigenvalue of a matrix that close to M Delta.  That
-    is one batched inverse per step instead of a full eigendecomposition (at 64
-    blocks ``eigvals`` was 40 % of the bounds' time).  Rows where the tracking does
-    not converge get the full eigendecomposition.  The tracked eigenvalue need not be
-    the largest: the bound it certifies is valid either way.
+    (beta, a) is nearly an eigenpair of M Delta, the two-sided Rayleigh quotient of
+    (a, z) a close shift; inverse iteration (:func:`_right_inverse_iteration`) makes it
+    one to a residual of 1e-12 |M Delta|_F, an exact eigenvalue of a matrix that close
+    to M Delta.  That is one batched solve per step instead of a full
+    eigendecomposition (at 64 blocks ``eigvals`` was 40 % of the bounds' time).  Rows
+    where the tracking does not converge get the full eigendecomposition.  The tracked
+    eigenvalue need not be the largest: the bound it certifies is valid either way.
     """
     if lay.is_full.any():
         A = M[fidx] @ delta
@@ -208,7 +208,7 @@ def _certify_tracked(M, lay, fidx, delta, a, w):
     Aa = matvec(A, a)
     za = np.sum(np.conj(z) * a, axis=-1)
     lam0 = np.sum(np.conj(z) * Aa, axis=-1) / np.where(za != 0, za, 1.0)
-    lam, x, _, ok = _inverse_iteration(A, lam0, normalize(a)[0], z, iters=4, rtol=1e-12)
+    lam, ok = _right_inverse_iteration(A, lam0, normalize(a)[0], iters=4, rtol=1e-12)
     ok &= np.isfinite(lam)
     bad = np.flatnonzero(~ok)
     if bad.size:
@@ -220,6 +220,66 @@ def _certify_tracked(M, lay, fidx, delta, a, w):
     lower = np.where(good, np.abs(lam) / np.where(good, nrm, 1.0), 0.0)
     worst = np.where(good[..., None, None], delta / np.where(good, lam, 1.0)[..., None, None], 0.0)
     return lower, worst
+
+
+def _right_inverse_iteration(A, lam0, x0, iters=4, rtol=1e-12):
+    """Shifted inverse iteration for the eigenvalue of A (R, n, n) near lam0, from x0.
+
+    The one-sided counterpart of :func:`maglev_cli.mu.real._inverse_iteration`, for
+    certificates that need the eigenvalue only: x <- (A - sigma I)^-1 x (one batched
+    LU solve, a third of the inverse's cost), then the Rayleigh quotient
+    sigma = x^H A x (|x| = 1).  A row is converged when |A x - sigma x| <= rtol |A|_F:
+    with r = A x - sigma x, (A - r x^H) x = sigma x, so sigma is an exact eigenvalue of
+    a matrix within |r| of A (the left vector is not needed for that).
+
+    Parameters
+    ----------
+    A : ndarray, complex, shape (R, n, n)
+        The matrices.
+    lam0 : ndarray, complex, shape (R,)
+        First shifts.
+    x0 : ndarray, complex, shape (R, n)
+        Unit start vectors.
+    iters : int
+        Largest number of solves.
+    rtol : float
+        Residual, relative to ``|A|_F``, at which a row is converged.
+
+    Returns
+    -------
+    lam : ndarray, complex, shape (R,)
+        The last Rayleigh quotient (``lam0`` where no step was finite).
+    ok : ndarray of bool, shape (R,)
+        Rows whose residual met the test.
+    """
+    R, n, _ = A.shape
+    lam = np.asarray(lam0, dtype=complex).copy()
+    ok = np.zeros(R, dtype=bool)
+    scale = np.linalg.norm(A.reshape(R, -1), axis=1)
+    act = np.arange(R)
+    Aa, xa, sig = A, x0, lam.copy()
+    eye = np.eye(n)
+    for _ in range(iters):
+        # an exact eigenvalue as shift makes A - sigma I singular: nudge it off
+        sh = sig + 1e-13 * (np.abs(sig) + scale[act])
+        try:
+            y = np.linalg.solve(Aa - sh[:, None, None] * eye, xa[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            break
+        with np.errstate(all="ignore"):
+            xa = y / np.linalg.norm(y, axis=1, keepdims=True)
+            Ax = (Aa @ xa[:, :, None])[:, :, 0]
+            sig = np.sum(np.conj(xa) * Ax, axis=1)
+            res = np.linalg.norm(Ax - sig[:, None] * xa, axis=1)
+        finite = np.isfinite(sig) & np.all(np.isfinite(xa), axis=1)
+        lam[act[finite]] = sig[finite]
+        good = finite & (res <= rtol * scale[act])
+        ok[act[good]] = True
+        keep = finite & ~good
+        act, Aa, xa, sig = act[keep], Aa[keep], xa[keep], sig[keep]
+        if act.size == 0:
+            break
+    return lam, ok
 
 
 def initial_lower(M, lay, start, tol, max_iter):
