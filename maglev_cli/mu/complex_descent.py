@@ -65,8 +65,12 @@ SUBSPACE = 8
 # against 0.64 s), at 64 the subspace objective is 2x faster.
 SUBSPACE_MIN = 32
 # Relative residual |H x - theta x| / theta_max at which a Ritz pair is accepted,
-# and the largest number of subspace steps per evaluation before the full eigh.
-_RTOL = 1e-5
+# and the largest number of subspace steps per evaluation before the full eigh.  The
+# Ritz value's error is of the order of the residual squared over the gap: 3e-5 (was
+# 1e-5) takes fewer filter steps, bench/mu_blocks.py at 64 blocks 7 % less CPU, the
+# bound's largest excess over a long full descent unchanged (9.2e-4), its mean 2.0e-4
+# -> 2.1e-4.
+_RTOL = 3e-5
 _MAX_STEPS = 6
 # degree of the Chebyshev filter of a subspace step (see SubspaceGramObjective._filter)
 _DEGREE = 3
