@@ -147,6 +147,23 @@ def test_nearly_singular_d12_still_gives_a_verified_optimum():
     assert r.closed_loop_norm <= r.gamma * (1 + 1e-4) and r.closed_loop_max_real_pole < 0
 
 
+def test_optimum_refuted_by_its_controller_falls_back_to_verified_controllers():
+    """The ball's D-scaled plant of tests/data/hinf_refuted_make_fixture.py (30 states, D fits from 0.1 to 2e5
+    rad/s): the Riccati tests misjudge X as indefinite at most levels and the search ended at gamma_opt 1337,
+    while the controller designed there has closed-loop norm 1.32 (and SB10FD's at gamma 1.0 is verified at
+    0.935). A verified controller below the claimed optimum refutes it: the optimum is then the verified
+    bisection's, and never above a verified controller's norm."""
+    from pathlib import Path
+
+    data = np.load(Path(__file__).parent / "data" / "hinf_refuted_ball_dscaled.npz")
+    P = state_space(data["A"], data["B"], data["C"], data["D"])
+    r = hinf_synthesis(P, int(data["n_y"]), int(data["n_u"]), "optimal", check=False)
+    assert r.gamma_optimal < 1.0
+    assert r.closed_loop_norm <= r.gamma * (1 + 1e-4) and r.closed_loop_max_real_pole < 0
+    assert r.closed_loop_norm >= 0.5  # above the plant's frequency lower bound (0.578)
+    assert any("refuted" in note for note in r.notes)
+
+
 def _bench_plant(order: int, seed: int):
     """The random generalized plants of bench/hinf_scaling.py (three w, two u, three z, two y)."""
     import importlib.util

@@ -862,6 +862,7 @@ def hinf_synthesis(
     except SynthesisError as exc:
         gamma_opt, steps, failure = None, 0, str(exc)
     K = None
+    refuting = None  # (level, controller, worst pole, norm) of a verified controller refuting gamma_opt
     if gamma_opt is not None:
         g = gamma_opt * (1.0 + gamma_margin)
         K, why, worst, norm = attempt(g, check_tol)
@@ -875,15 +876,36 @@ def hinf_synthesis(
                 notes = (f"SB10FD failed at gamma = {g:.6g} ({why}); designed at {g * factor:.6g}",)
                 g *= factor
         failure = f"the Riccati conditions hold down to gamma = {gamma_opt:.6g}, but the controller there fails ({why})"
+        if K is not None and norm < gamma_opt * (1.0 - 2.0 * check_tol):
+            # A verified controller whose closed-loop norm is below the search's optimum refutes the optimum:
+            # the Riccati tests were wrong below it (X or Y of an ill-conditioned Hamiltonian judged indefinite,
+            # or a spurious sqrt(rho(X Y)) lower end). Measured on the ball's D-scaled plants (30 states, D fits
+            # spanning 0.1 to 2e5 rad/s): "optimum" 1338 with the controller there at norm 1.31, and SB10FD's
+            # controller at gamma 1.0 verified at norm 0.935. Then trust only verified controllers; the refuting
+            # controller is one of them (kept if the verified bisection does no better than its norm).
+            failure = (f"the Riccati search's optimum {gamma_opt:.6g} is refuted by its controller's closed-loop "
+                       f"norm {norm:.6g}")
+            refuting = (g, K, worst, norm)
+            K = None
     if K is None:
         # Nearly singular problems (D12 or D21 of relative size 1e-6, the LMI method's regularized reference
         # problems) make the Hamiltonians' data 1e12 large and the Riccati test unreliable: fall back on the
         # search that verifies every candidate's controller.
-        gamma_opt, K, g, worst, norm, steps2, more = _verified_search(P, n_y, n_u, attempt, gamma_margin,
-                                                                      gamma_tolerance, max_bisection_steps)
+        try:
+            gamma_opt, K, g, worst, norm, steps2, more = _verified_search(P, n_y, n_u, attempt, gamma_margin,
+                                                                          gamma_tolerance, max_bisection_steps)
+        except SynthesisError:
+            if refuting is None:
+                raise
+            gamma_opt, K, steps2, more = math.inf, None, max_bisection_steps, ()
         steps += steps2
-        notes = (f"{failure}; the verified bisection (a controller per candidate) gave gamma_opt = "
-                 f"{gamma_opt:.6g}", *more)
+        if refuting is not None and not gamma_opt <= refuting[3]:
+            g, K, worst, norm = refuting
+            gamma_opt = norm  # achieved by a verified controller: the best upper bound on the optimum known
+            notes = (f"{failure}; the verified bisection did no better; kept that controller (level {g:.6g})",)
+        else:
+            notes = (f"{failure}; the verified bisection (a controller per candidate) gave gamma_opt = "
+                     f"{gamma_opt:.6g}", *more)
     return HinfResult(K, g, gamma_opt, norm, worst, steps, time.perf_counter() - t0, notes)
 
 
