@@ -51,8 +51,8 @@ designs:
   dk:
     method: dk_iteration
     description: D-K with the real blocks treated as complex in the D fit, mixed mu in the analysis (section 5)
-    max_iterations: 4          # tries (K steps); the paper stops after 3 iterations (the 4th, from the best, is the
-                               # one that reaches 0.79 with the H-infinity bisection of synthesis/hinf.py as of 10:25)
+    max_iterations: 4          # tries (K steps); the paper stops after 3 iterations (here the second reaches
+                               # 0.7467; the tries after it, from the best, do not improve on it)
     d_order: auto
     # No hand-tuned initial_d: the channels mix metres, volts and amperes, and with D = I the first
     # H-infinity problem is dominated by the gain from w_perf (m) to z_coil (V) (gamma 9e4, mu 1392).

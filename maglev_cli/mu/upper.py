@@ -44,6 +44,17 @@ _MIXED_TEMPS = TEMPERATURES
 # Measured on the ball loop (1000 frequencies): the mixed part in two thirds of the
 # quasi-Newton descent's CPU time, never above it by more than 3e-6 (relative) and below
 # it by up to 3e-3 at ~110 frequencies.  OFF by default (_USE_NEWTON = False: the
+# quasi-Newton descent for every structure).  It used to make the ball's dk design jump
+# (0.7902 -> 1.161): not the bound's fault but the K step's, whose Riccati gamma search
+# gave wrong optima on some D-scaled plants, so D-K's automatic D order followed noise
+# (fixed in synthesis/hinf.py: an optimum refuted by its own controller).  Measured since
+# (paper specs, `bench/paper_specs.py` at c8c6019, off / on): ball dk 0.7467 / 0.7090, dgk
+# 0.5498 / 0.5453, amb_axis dk 0.6552 / 0.6512, dgk 0.6393 / 0.6496, beam, stage and the
+# spindle's robust designs identical; ball design 52.8 / 63.4 s wall (its dk controller's
+# nonlinear gap-range study, 3 / 15 s) and the mixed bound 149x / 131x one SVD
+# (bench/mu_mixed.py, issue 17's target 50x).  Still off: one design worse and the ball
+# slower, for a speed-up that does not reach the target.
+_USE_NEWTON = False: the
 # quasi-Newton descent for every structure): the ball's D-K design follows the mixed
 # curve through the verification's peak refinement of the grid, and with the Newton
 # bounds its dk peak went from 0.7902 to 1.161 at HEAD 51bcf3c (dgk 0.5498 -> 0.5453;
