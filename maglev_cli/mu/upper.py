@@ -54,12 +54,6 @@ _MIXED_TEMPS = TEMPERATURES
 # nonlinear gap-range study, 3 / 15 s) and the mixed bound 149x / 131x one SVD
 # (bench/mu_mixed.py, issue 17's target 50x).  Still off: one design worse and the ball
 # slower, for a speed-up that does not reach the target.
-_USE_NEWTON = False: the
-# quasi-Newton descent for every structure): the ball's D-K design follows the mixed
-# curve through the verification's peak refinement of the grid, and with the Newton
-# bounds its dk peak went from 0.7902 to 1.161 at HEAD 51bcf3c (dgk 0.5498 -> 0.5453;
-# at the earlier 7b59aaa + a7e7e1a it had gone from 0.851 to 0.833), a D-K sensitivity
-# to 1e-6-level changes of the curve; switch on once the designs are insensitive to it.
 _USE_NEWTON = False
 _NEWTON_TOL = 1e-3
 _NEWTON_ITERS = 30
