@@ -78,6 +78,16 @@ def test_balance_matches_the_block_sweeps():
     np.testing.assert_allclose(cost(balance(M, lay)), cost(_osborne(M, lay)), rtol=1e-9)
 
 
+def _long_full_descent(M, lay):
+    """The reference bound: a five-stage descent on the full-eigh objective from the block sweeps' start,
+    to a 1e-9 stopping test with 150 steps per stage (no subspace, no grid levels)."""
+    free = np.ones(lay.nb, bool)
+    free[-1] = False
+    _, best = bfgs_stages(lambda idx, q, t: _complex_objective_gram(M[idx], lay, q, t), _osborne(M, lay), free,
+                          1e-9, 150, 2.0, temperatures=TEMPERATURES)
+    return np.sqrt(np.exp(best))
+
+
 def test_many_block_upper_against_a_long_full_descent():
     rng = np.random.default_rng(5)
     F = 3
@@ -87,11 +97,7 @@ def test_many_block_upper_against_a_long_full_descent():
     assert s.shape == (F, 0) and np.all(x[:, -1] == 0)
     # the bound is sigma_max at the returned scalings, recomputed here
     np.testing.assert_allclose(up, np.linalg.norm(scale(M, lay, x), 2, axis=(1, 2)), rtol=1e-12)
-    free = np.ones(N, bool)
-    free[-1] = False
-    _, best = bfgs_stages(lambda idx, q, t: _complex_objective_gram(M[idx], lay, q, t), _osborne(M, lay), free,
-                          1e-9, 150, 2.0, temperatures=TEMPERATURES)
-    ref = np.sqrt(np.exp(best))
+    ref = _long_full_descent(M, lay)
     assert np.all(up >= ref * (1 - 1e-3)) and np.all(up <= ref * (1 + 1e-3))
     # the power-iteration start is the top right singular vector v mapped back to M
     # (b = D_w^-1 v, w = D_w v): M b = sigma D_z^-1 u, so |D_z M b| = sigma |D_w b|
@@ -196,11 +202,7 @@ def test_grid_levels_and_borrowed_bases_against_a_long_full_descent(monkeypatch)
     monkeypatch.setattr(SubspaceGramObjective, "_full", counted)
     x, _, up, _ = many_block_upper(M, lay, 1e-6, 200)
     np.testing.assert_allclose(up, np.linalg.norm(scale(M, lay, x), 2, axis=(1, 2)), rtol=1e-12)
-    free = np.ones(N, bool)
-    free[-1] = False
-    _, best = bfgs_stages(lambda idx, q, t: _complex_objective_gram(M[idx], lay, q, t), _osborne(M, lay), free,
-                          1e-9, 150, 2.0, temperatures=TEMPERATURES)
-    ref = np.sqrt(np.exp(best))
+    ref = _long_full_descent(M, lay)
     assert np.all(up >= ref * (1 - 1e-3)) and np.all(up <= ref * (1 + 1e-3))
     # the first level (every 16th point and the last: 4 rows) has no neighbour to borrow from
     assert sum(calls) < F // 2, calls
