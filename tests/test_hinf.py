@@ -147,21 +147,50 @@ def test_nearly_singular_d12_still_gives_a_verified_optimum():
     assert r.closed_loop_norm <= r.gamma * (1 + 1e-4) and r.closed_loop_max_real_pole < 0
 
 
-def test_optimum_refuted_by_its_controller_falls_back_to_verified_controllers():
-    """The ball's D-scaled plant of tests/data/hinf_refuted_make_fixture.py (30 states, D fits from 0.1 to 2e5
-    rad/s): the Riccati tests misjudge X as indefinite at most levels and the search ended at gamma_opt 1337,
-    while the controller designed there has closed-loop norm 1.32 (and SB10FD's at gamma 1.0 is verified at
-    0.935). A verified controller below the claimed optimum refutes it: the optimum is then the verified
-    bisection's, and never above a verified controller's norm."""
+def _refuted_fixture():
     from pathlib import Path
 
     data = np.load(Path(__file__).parent / "data" / "hinf_refuted_ball_dscaled.npz")
-    P = state_space(data["A"], data["B"], data["C"], data["D"])
-    r = hinf_synthesis(P, int(data["n_y"]), int(data["n_u"]), "optimal", check=False)
+    return state_space(data["A"], data["B"], data["C"], data["D"]), int(data["n_y"]), int(data["n_u"])
+
+
+def test_optimum_refuted_by_its_controller_falls_back_to_verified_controllers(monkeypatch):
+    """The ball's D-scaled plant of tests/data/hinf_refuted_make_fixture.py (30 states, D fits from 0.1 to 2e5
+    rad/s) with the Hamiltonians unbalanced (as before their symplectic balancing): the Riccati tests misjudge X
+    as indefinite at most levels and the search ended at gamma_opt 1337, while the controller designed there
+    has closed-loop norm 1.32 (and SB10FD's at gamma 1.0 is verified at 0.935). A verified controller below
+    the claimed optimum refutes it: the optimum is then the verified bisection's, and never above a verified
+    controller's norm."""
+    import maglev_cli.synthesis.hinf as hinf
+
+    monkeypatch.setattr(hinf, "_BALANCE_HAMILTONIANS", False)
+    P, n_y, n_u = _refuted_fixture()
+    r = hinf_synthesis(P, n_y, n_u, "optimal", check=False)
     assert r.gamma_optimal < 1.0
     assert r.closed_loop_norm <= r.gamma * (1 + 1e-4) and r.closed_loop_max_real_pole < 0
     assert r.closed_loop_norm >= 0.5  # above the plant's frequency lower bound (0.578)
     assert any("refuted" in note for note in r.notes)
+
+
+def test_balanced_hamiltonians_on_the_ball_dscaled_plant(monkeypatch):
+    """The same plant with the symplectic balancing of the Hamiltonians switched on: D12 is 2e-11 against a unit B2, so
+    ||H_X|| = 1e21 with eigenvalues at most 2e5; balanced (||H_X|| = 5e5) the Riccati conditions are monotone
+    in gamma (X >= 0 at every level, rho(X Y) < gamma^2 from 0.71 up), the search ends at 0.7073 in 3 tests,
+    and SB10FD in the matching state coordinates gives a verified controller there (it failed below 0.958
+    in the plant's own), with no fallback."""
+    import maglev_cli.synthesis.hinf as hinf
+    from maglev_cli.synthesis.hinf import _lower_bound, _riccati_conditions, _scale_plant
+
+    monkeypatch.setattr(hinf, "_BALANCE_HAMILTONIANS", True)  # (off by default, see hinf._BALANCE_HAMILTONIANS)
+    P, n_y, n_u = _refuted_fixture()
+    sc = _scale_plant(P, n_y, n_u)
+    lower = _lower_bound(P, n_y, n_u)
+    oks = [_riccati_conditions(sc.P, n_y, n_u, g, lower).ok for g in (0.70, 0.71, 0.8, 0.96, 1.0, 1.3, 10.0, 1e3)]
+    assert oks == [False] + [True] * 7
+    r = hinf_synthesis(P, n_y, n_u, "optimal", check=False)
+    assert 0.70 < r.gamma_optimal < 0.71 and not r.notes
+    assert r.closed_loop_norm <= r.gamma * (1 + 1e-4) and r.closed_loop_max_real_pole < 0
+    assert r.closed_loop_norm >= 0.578  # the plant's frequency lower bound
 
 
 def _bench_plant(order: int, seed: int):

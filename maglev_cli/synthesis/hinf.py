@@ -239,24 +239,17 @@ class _Feasibility:
     kind: str = ""
 
 
-def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
-    """``X = Ric(H)`` of the general-D11 Hamiltonian (Glover and Doyle 1988; Zhou, Doyle and Glover 1996,
-    section 17.3) for ``(A, [B1 B2], C1, [D11 D12])``, or the reason it does not exist.
-
-    ``R = D1' D1 - diag(gamma^2 I_m1, 0)``, ``H = [[A - Bb R^-1 D1' C1, -Bb R^-1 Bb'],
-    [-C1' (I - D1 R^-1 D1') C1, -(A - Bb R^-1 D1' C1)']]``: X spans the stable invariant subspace (real
-    Schur form, ordered). Called with the dual data for Y. The formula is invariant under an invertible
-    change of the control coordinates and an orthogonal one of z, so D12 need not be normalized.
-    """
+def _hamiltonian(A, Bb, C1, D1, m1: int, gamma: float):
+    """The general-D11 Hamiltonian of :func:`_stabilizing_solution` (Fortran order), or None when R is singular."""
     n = A.shape[0]
     R = D1.T @ D1
     R[:m1, :m1] -= gamma**2 * np.eye(m1)
     try:
         F = np.linalg.solve(R, np.hstack([D1.T @ C1, Bb.T]))
     except np.linalg.LinAlgError:
-        return None, "R singular", 0.0
+        return None
     if not np.all(np.isfinite(F)):
-        return None, "R singular", 0.0
+        return None
     Ah = A - Bb @ F[:, :n]
     G = Bb @ F[:, n:]
     Q = C1.T @ C1 - (C1.T @ D1) @ F[:, :n]
@@ -265,6 +258,30 @@ def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
     H[:n, n:] = -0.5 * (G + G.T)
     H[n:, :n] = -0.5 * (Q + Q.T)
     H[n:, n:] = -Ah.T
+    return H
+
+
+def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
+    """``X = Ric(H)`` of the general-D11 Hamiltonian (Glover and Doyle 1988; Zhou, Doyle and Glover 1996,
+    section 17.3) for ``(A, [B1 B2], C1, [D11 D12])``, or the reason it does not exist.
+
+    ``R = D1' D1 - diag(gamma^2 I_m1, 0)``, ``H = [[A - Bb R^-1 D1' C1, -Bb R^-1 Bb'],
+    [-C1' (I - D1 R^-1 D1') C1, -(A - Bb R^-1 D1' C1)']]``: X spans the stable invariant subspace (real
+    Schur form, ordered), of H balanced by a symplectic diagonal similarity (:func:`_symplectic_scaling`).
+    Called with the dual data for Y. The formula is invariant under an invertible change of the control
+    coordinates and an orthogonal one of z, so D12 need not be normalized.
+    """
+    n = A.shape[0]
+    H = _hamiltonian(A, Bb, C1, D1, m1, gamma)
+    if H is None:
+        return None, "R singular", 0.0
+    t = _symplectic_scaling(H, n)
+    if t is not None:
+        # diag(t, 1/t)^-1 H diag(t, 1/t), still Hamiltonian; its stable subspace is [I; T X T] (T = diag(t))
+        H[:n, :n] *= t[None, :] / t[:, None]
+        H[:n, n:] /= t[:, None] * t[None, :]
+        H[n:, :n] *= t[:, None] * t[None, :]
+        H[n:, n:] *= t[:, None] / t[None, :]
     # LAPACK directly (dgees ordered, dgetrf/dgecon/dgetrs): the bisection calls this twice per candidate and
     # scipy's wrappers cost more than the O(n^3) work itself at tens of states.
     _, sdim, wr, _, U, _, info = _lapack.dgees(_open_left_half, H, compute_v=1, sort_t=1, lwork=max(1, 8 * n),
@@ -280,7 +297,56 @@ def _stabilizing_solution(A, Bb, C1, D1, m1: int, gamma: float):
     if rcond < 1e-12:
         return None, "stable subspace not a graph (X unbounded)", axis
     Xt, _ = _lapack.dgetrs(lu, piv, U[n:, :n].T)  # X U1 = U2  <=>  U1' X' = U2'
+    if t is not None:
+        Xt /= t[:, None] * t[None, :]  # X = T^-1 (T X T) T^-1
     return 0.5 * (Xt + Xt.T), "", axis
+
+
+def _symplectic_scaling(H: np.ndarray, n: int) -> np.ndarray | None:
+    """Diagonal t (powers of two) for the symplectic similarity ``diag(t, 1/t)`` balancing the Hamiltonian H,
+    or None when that is the identity.
+
+    LAPACK's balancing (dgebal, scaling only) of H gives a diagonal ``diag(d1, d2)`` that is not symplectic;
+    ``t = sqrt(d1 / d2)`` is the nearest one of the form ``diag(t, 1/t)``, which keeps H Hamiltonian (its
+    eigenvalues and the graph form of its stable subspace). State balancing of the plant (TB01ID) cannot do
+    this: where D12 (or D21) is tiny against B2 (C2), ``B2 (D12' D12)^-1 B2'`` is huge in every state basis
+    (the ball's D-scaled plants, D12 = 2e-11 against a unit B2 after the channel scaling: ||H|| = 1e21 with
+    eigenvalues at most 2e5, and the ordered Schur form's X, off by its own size, came out indefinite at most
+    levels; balanced, ||H|| = 5e5 and the Riccati residual falls from 0.2-0.6 to 1e-5-1e-7 relative).
+    """
+    if not _BALANCE_HAMILTONIANS:
+        return None
+    _, _, _, d, info = _lapack.dgebal(H, scale=1, permute=0)
+    if info != 0:
+        return None
+    ratio = d[:n] / d[n:]
+    if (ratio == 1.0).all():  # the usual case on balanced plants (LAPACK's factors are powers of two)
+        return None
+    t = 2.0 ** np.round(0.5 * np.log2(ratio))
+    if (t == 1.0).all():
+        return None
+    # Only where the balancing is needed: the ordered Schur form's error is of the order of eps ||H||, so a
+    # similarity that shrinks ||H||_1 by less than _HAMILTONIAN_BALANCE_GAIN changes X by rounding only, and
+    # the well-scaled plants (the paper specs' nominal ones, where it would shrink ||H|| by 1-100x) keep
+    # their Riccati solutions bit for bit.
+    s = np.r_[t, 1.0 / t]
+    Hb = H * (s[None, :] / s[:, None])
+    gain = np.abs(H).sum(axis=0).max() / max(np.abs(Hb).sum(axis=0).max(), 1e-300)
+    return t if gain > _HAMILTONIAN_BALANCE_GAIN else None
+
+
+# see _symplectic_scaling: balance a Hamiltonian only where that shrinks its 1-norm by more than this factor
+# (the ball's D-scaled plants: 1.2e21 -> 5e5)
+_HAMILTONIAN_BALANCE_GAIN = 1e6
+# The balancing is OFF by default.  On its own plants it is right (tests/test_hinf.py: the ball's D-scaled
+# fixture, optimum 0.7073 where the unbalanced search and SB10FD stop at 0.958 after the refutation
+# fallback), but D-K's D-scaled plants are such plants, and with the correct optima the paper specs' D-K
+# paths move (bench/paper_specs.py, 2026-12-18, off / on): ball dk 0.7467 / 0.7101, dgk 0.5498 / 0.5551,
+# ball design 52.0 / 62.3 s wall; amb_axis dk 0.6552 / 0.6458, dgk 0.6393 / 0.6279 but its Tustin loop's
+# robust performance 0.97 / 1.84 (requirement lost); the beam's design identical (its third, discarded try
+# moves by 5e-10); the stage identical in a run without the gain threshold.  Switch on once the D-K designs
+# hold their numbers and speed with it.
+_BALANCE_HAMILTONIANS = False
 
 
 def _open_left_half(re: float, im: float) -> bool:
@@ -741,16 +807,54 @@ def _optimal_gamma(P: ct.StateSpace, n_y: int, n_u: int, tolerance: float, max_s
 def _central_controller(sc: _Scaled, n_y: int, n_u: int, gamma: float) -> ct.StateSpace | str:
     """SB10FD at ``gamma``; returns the (unscaled) controller or the reason it failed."""
     P = sc.P
+    data = abcd(P)
+    t = _controller_state_scaling(P, n_y, n_u, gamma)
+    if t is not None:
+        # x = diag(t) x': the same plant and the same controller transfer function, Hamiltonians balanced
+        A, B, C, D = data
+        data = (A * (t[None, :] / t[:, None]), B / t[:, None], C * t[None, :], D)
     try:
         Ak, Bk, Ck, Dk, _ = slycot.sb10fd(
             P.nstates, P.ninputs, P.noutputs, n_u, n_y, gamma,
-            *abcd(P),
+            *data,
         )
     except Exception as exc:  # slycot raises SlycotArithmeticError / ValueError with SLICOT's info text
         return " ".join(str(exc).split()) or type(exc).__name__  # SLICOT's whole text, on one line
     if not all(np.all(np.isfinite(x)) for x in (Ak, Bk, Ck, Dk)):
         return "SB10FD returned non-finite controller matrices"
+    if t is not None:
+        # The central controller's state estimates x' = diag(t)^-1 x: back to the plant's coordinates (the
+        # realization SB10FD gives on the plant itself; hinf_lmi's reference point uses it, not only its
+        # transfer function)
+        Ak, Bk, Ck = Ak * (t[:, None] / t[None, :]), Bk * t[:, None], Ck / t[None, :]
     return _unscale_controller(state_space(Ak, Bk, Ck, Dk), sc)
+
+
+def _controller_state_scaling(P: ct.StateSpace, n_y: int, n_u: int, gamma: float) -> np.ndarray | None:
+    """A diagonal state similarity (powers of two) that balances SB10FD's two Hamiltonians at ``gamma``, or None.
+
+    In the coordinates ``x = diag(t) x'`` the X Hamiltonian is the symplectic similarity ``diag(t, 1/t)`` of
+    the original one and the Y Hamiltonian ``diag(1/t, t)`` of its own, so ``t = sqrt(t_X / t_Y)`` (each from
+    :func:`_symplectic_scaling`) balances both as far as one state scaling can. SB10FD solves the same
+    Riccati equations with its own, unbalanced Hamiltonians: on the ball's D-scaled plants (D12 = 2e-11
+    against a unit B2) it declared its X equation unsolvable below gamma 0.958 while the Riccati conditions hold
+    down to 0.707; in these coordinates its controller at 0.715 is verified at norm 0.71496.
+    """
+    if not P.nstates or not _BALANCE_HAMILTONIANS:
+        return None
+    A, B, C, D = abcd(P)
+    n = A.shape[0]
+    n_w = P.ninputs - n_u
+    n_z = P.noutputs - n_y
+    ts = []
+    for data, m1 in (((A, B, C[:n_z], D[:n_z]), n_w), ((A.T, C.T, B[:, :n_w].T, D[:, :n_w].T), n_z)):
+        H = _hamiltonian(*data, m1, gamma)
+        ts.append(_symplectic_scaling(H, n) if H is not None else None)
+    if ts[0] is None and ts[1] is None:
+        return None
+    log_x, log_y = (np.zeros(n) if t is None else np.log2(t) for t in ts)
+    t = 2.0 ** np.round(0.5 * (log_x - log_y))
+    return None if (t == 1.0).all() else t
 
 
 def _verify(P: ct.StateSpace, K: ct.StateSpace, n_y: int, n_u: int, gamma: float, rel_tol: float):
