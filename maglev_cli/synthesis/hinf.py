@@ -327,8 +327,8 @@ def _symplectic_scaling(H: np.ndarray, n: int) -> np.ndarray | None:
         return None
     # Only where the balancing is needed: the ordered Schur form's error is of the order of eps ||H||, so a
     # similarity that shrinks ||H||_1 by less than _HAMILTONIAN_BALANCE_GAIN changes X by rounding only, and
-    # the well-scaled plants (the paper specs' nominal ones, where it would shrink ||H|| by 1-100x) keep
-    # their Riccati solutions bit for bit.
+    # the well-scaled plants keep their Riccati solutions bit for bit (the nominal generalized plants' optimal
+    # searches: beam 610 to 1.9e5 over its 12 Hamiltonians, ball and amb_axis 1; the D-scaled ball fixture 2e15).
     s = np.r_[t, 1.0 / t]
     Hb = H * (s[None, :] / s[:, None])
     gain = np.abs(H).sum(axis=0).max() / max(np.abs(Hb).sum(axis=0).max(), 1e-300)
