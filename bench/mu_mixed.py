@@ -24,7 +24,12 @@ vectors; issue 17's target for the ball is 50x), the peak upper and lower bounds
 and the largest per-frequency gap.  ``--profile CASE`` runs cProfile once on
 that case and prints the 25 most expensive functions (cumulative time).
 ``--seeds N`` adds the ball case for the systems of seeds 0..N-1 (time and gaps
-per seed); ``--newton`` times the mixed bound's Newton descent (opt-in, see mu/upper.py).  Timings on this shared 2-core machine vary with the load of other
+per seed); ``--newton`` times the mixed bound's Newton descent (opt-in, see mu/upper.py).
+``--floor CASE`` counts the LAPACK decompositions one ``mu_bounds`` call makes on that
+case (rows per frequency, by routine and matrix shape) and times those decompositions
+alone, batched over 1000 rows as numpy runs them: the part of the cost that no amount
+of Python-level tuning removes, in units of one SVD per frequency (:func:`lapack_floor`).
+Timings on this shared 2-core machine vary with the load of other
 processes by up to a factor of two: compare runs made at the same time.
 """
 
@@ -99,6 +104,73 @@ def svd_reference(M: np.ndarray, repeats: int = 20) -> tuple[float, float]:
     return out[0], out[1]
 
 
+# the numpy.linalg routines counted by lapack_floor
+_DECOMPOSITIONS = ("svd", "eigh", "eigvalsh", "eig", "eigvals", "inv", "solve")
+
+
+def _best_cpu(f, repeats: int = 20) -> float:
+    """Best process CPU time of ``repeats`` calls of ``f()``."""
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.process_time()
+        f()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def lapack_floor(M: np.ndarray, st, omega: np.ndarray) -> list[tuple[str, tuple, float, float]]:
+    """The decompositions of one ``mu_bounds(M, st)`` call and their cost alone.
+
+    Every call of the routines in ``_DECOMPOSITIONS`` is counted by routine, matrix
+    shape and, for the SVD, whether singular vectors are computed, weighted by its
+    number of matrices (the batch size).  Each kind is then timed on a batch of 1000
+    random matrices of its shape (Hermitian positive definite for ``eigh`` and
+    ``eigvalsh``) and the per-matrix time multiplied by its count.
+
+    Returns
+    -------
+    list of (routine, shape, rows per frequency, CPU time in units of one SVD per frequency)
+        Largest cost first.  The sum is the time the bounds would take if nothing but
+        these decompositions cost anything.
+    """
+    counts: dict[tuple, int] = {}
+    originals = {name: getattr(np.linalg, name) for name in _DECOMPOSITIONS}
+
+    def counting(name):
+        def call(a, *args, **kw):
+            arr = np.asarray(a)
+            key = (name, arr.shape[-2:], kw.get("compute_uv", True) if name == "svd" else None)
+            counts[key] = counts.get(key, 0) + int(np.prod(arr.shape[:-2], dtype=int))
+            return originals[name](a, *args, **kw)
+        return call
+
+    try:
+        for name in _DECOMPOSITIONS:
+            setattr(np.linalg, name, counting(name))
+        mu_bounds(M, st, omega=omega)
+    finally:
+        for name, f in originals.items():
+            setattr(np.linalg, name, f)
+    n_freq = M.shape[-1]
+    unit = svd_reference(M)[0]
+    rng = np.random.default_rng(0)
+    rows = []
+    for (name, shape, uv), n in counts.items():
+        X = rng.standard_normal((1000, *shape)) + 1j * rng.standard_normal((1000, *shape))
+        if name in ("eigh", "eigvalsh"):
+            X = np.conj(np.swapaxes(X, 1, 2)) @ X
+        f = originals[name]
+        if name == "solve":
+            cost = _best_cpu(lambda: f(X, X[:, :, :1]))
+        elif name == "svd":
+            cost = _best_cpu(lambda: f(X, compute_uv=uv))
+        else:
+            cost = _best_cpu(lambda: f(X))
+        label = f"{name}{'' if uv is None else (' (U, V)' if uv else ' (values)')}"
+        rows.append((label, tuple(shape), n / n_freq, cost / 1000 * n / unit))
+    return sorted(rows, key=lambda r: -r[3])
+
+
 def timed_bounds(M, st, omega, repeats):
     """``mu_bounds`` ``repeats`` times: (best wall time, best CPU time, the last result)."""
     walls, cpus = [], []
@@ -146,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--profile", choices=names, help="cProfile one case")
     ap.add_argument("--case", action="append", choices=names, help="only these cases")
     ap.add_argument("--seeds", type=int, default=0, help="also run the ball case for seeds 0..N-1")
+    ap.add_argument("--floor", choices=names, help="count and time the LAPACK decompositions of one case")
     ap.add_argument("--newton", action="store_true",
                     help="the mixed bound by the Newton descent (mu/upper.py _USE_NEWTON, off by default)")
     args = ap.parse_args(argv)
@@ -159,6 +232,14 @@ def main(argv: list[str] | None = None) -> int:
         probs["ball_spec"] = ball_spec_case(np.logspace(-3, 5, args.freq))
     except Exception as exc:  # the spec belongs to another module: report, do not fail the timing
         print(f"ball_spec skipped: {type(exc).__name__}: {exc}")
+    if args.floor:
+        omega, M, st = probs[args.floor]
+        table = lapack_floor(M, st, omega)
+        print(f"{'decomposition':<18s} {'shape':>8s} {'per freq':>9s} {'x SVD':>7s}")
+        for label, shape, per_freq, cost in table:
+            print(f"{label:<18s} {'x'.join(map(str, shape)):>8s} {per_freq:9.1f} {cost:7.1f}")
+        print(f"{'all':<18s} {'':>8s} {sum(r[2] for r in table):9.1f} {sum(r[3] for r in table):7.1f}")
+        return 0
     if args.profile:
         omega, M, st = probs[args.profile]
         prof = cProfile.Profile()

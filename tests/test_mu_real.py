@@ -113,3 +113,23 @@ def test_mixed_bound_is_skipped_where_the_complex_bound_is_tight():
     np.testing.assert_allclose(res.upper, mu, rtol=1e-9)
     assert not res.mixed_improved.any() and np.all(res.g_scales == 0)
     _check_upper_is_exact(M, res)
+
+
+def test_lapack_floor_counts_the_decompositions_of_the_bounds():
+    # bench/mu_mixed.py --floor: the count is taken by wrapping numpy.linalg, so the
+    # wrappers must be gone afterwards, and the count must match an independent one
+    # (the SVDs with vectors of the complex bound's final evaluation alone are one per
+    # frequency; the bounds make more).
+    bench = _bench_module()
+    omega = np.logspace(-2, 4, 40)
+    M = bench.random_stable_response(omega)
+    st = BlockStructure.of([Block("q1", "real_scalar"), Block("q2", "real_scalar"), Block("c3", "complex_scalar"),
+                            Block("c4", "complex_scalar"), Block("c5", "complex_scalar")])
+    svd, eigh = np.linalg.svd, np.linalg.eigh
+    table = bench.lapack_floor(M, st, omega)
+    assert np.linalg.svd is svd and np.linalg.eigh is eigh
+    by_kind = {label: (shape, per_freq, cost) for label, shape, per_freq, cost in table}
+    assert by_kind["svd (U, V)"][0] == (5, 5) and by_kind["svd (U, V)"][1] >= 1.0
+    assert by_kind["eigh"][1] > 1.0  # the mixed descent: one eigh per objective row
+    assert all(cost > 0 for _, _, _, cost in table)
+    assert [r[3] for r in table] == sorted((r[3] for r in table), reverse=True)
