@@ -19,6 +19,8 @@ import numpy as np
 
 from maglev_cli.mu.common import TEMPERATURES
 
+# step lengths tried per line search of bfgs_stages (1, 0.2, 0.04, ...)
+_BACKTRACKS = 6
 # grids shorter than this are optimized in one pass (no coarse grid)
 _MIN_WARM_GRID = 32
 # spacing of the first grid level of warm_started_descent(levels=True) (a power of 2)
@@ -32,7 +34,8 @@ _NEWTON_SHRINK = 0.25
 _NEWTON_STAGE_RAD = 0.1
 
 
-def bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURES, stop_below=-np.inf):
+def bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURES, stop_below=-np.inf,
+                merge_rows=0):
     """Batched quasi-Newton minimization with temperature continuation.
 
     fun(idx, p, t) -> (f_smooth, grad, exact) on the rows idx; p has shape (A, m),
@@ -60,6 +63,12 @@ def bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURE
         Decreasing smoothing temperatures, one BFGS stage each.
     stop_below : float or ndarray, shape (A,)
         A row stops as soon as its best exact value is below this.
+    merge_rows : int
+        Once a line search's rejected rows times its remaining step lengths are at
+        most this many, all those trials go in one call of ``fun``
+        (:func:`_merged_backtracks`; the result is the same as trial by trial).  0 (the
+        default) keeps one call per step length; only for an objective whose value at a
+        row does not depend on the other rows of the call or on the calls before.
 
     Returns
     -------
@@ -112,9 +121,13 @@ def bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURE
             accepted = np.zeros(idx.size, dtype=bool)
             p_new = p[idx].copy()
             f_new, g_new = f[idx].copy(), g[idx].copy()
-            for _bt in range(6):
+            for _bt in range(_BACKTRACKS):
                 todo = np.flatnonzero(~accepted)
                 if todo.size == 0:
+                    break
+                if _bt and todo.size * (_BACKTRACKS - _bt) <= merge_rows:
+                    _merged_backtracks(fun, idx, todo, p, fr, alpha, d, f, slope, t, _BACKTRACKS - _bt, best_p, best,
+                                       accepted, p_new, f_new, g_new)
                     break
                 trial = p[idx[todo]].copy()
                 trial[:, fr] += alpha[todo, None] * d[todo]
@@ -158,6 +171,41 @@ def bfgs_stages(fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURE
     return best_p, best
 
 
+def _merged_backtracks(fun, idx, todo, p, fr, alpha, d, f, slope, t, n_left, best_p, best, accepted, p_new, f_new,
+                       g_new):
+    """The last ``n_left`` step lengths of :func:`bfgs_stages`' line search in one call of ``fun``.
+
+    Each rejected row ``todo`` gets all its remaining trials ``alpha 0.2^j``, j < n_left,
+    evaluated at once.  What the row-by-row search would have seen is then replayed in
+    order: the first trial that meets the Armijo condition is accepted, and only the
+    trials up to it count for the best exact value (the first minimum, as the strict
+    comparison of :func:`_keep_best` keeps it).  So the result is the same as trial by
+    trial, for one call instead of up to ``n_left``: in the tail of a descent, where few
+    rows are left, a call costs far more than its rows (issue 17: the ball's mixed bound,
+    about 150 us per call of the objective against 6 us per row).  Updates ``best_p``,
+    ``best``, ``accepted``, ``p_new``, ``f_new``, ``g_new`` in place.
+    """
+    nt = todo.size
+    steps = alpha[todo, None] * 0.2 ** np.arange(n_left)  # (nt, n_left), the sequence trial by trial
+    rep = np.repeat(todo, n_left)
+    trial = p[idx[rep]].copy()
+    trial[:, fr] += steps.reshape(-1, 1) * d[rep]
+    ft, gt, et = fun(idx[rep], trial, t)
+    ok = (ft <= f[idx[rep]] + 1e-4 * steps.reshape(-1) * slope[rep]).reshape(nt, n_left)
+    took = ok.any(axis=1)
+    last = np.where(took, np.argmax(ok, axis=1), n_left - 1)  # the last trial the row would have made
+    # (a NaN value never becomes the best, as in _keep_best's comparison)
+    seen = np.where(np.arange(n_left)[None, :] <= last[:, None], et.reshape(nt, n_left), np.inf)
+    seen[np.isnan(seen)] = np.inf
+    j = np.argmin(seen, axis=1)
+    at = np.arange(nt) * n_left
+    _keep_best(best_p, best, idx[todo], trial[at + j], seen[np.arange(nt), j])
+    acc = np.flatnonzero(took)
+    k = at[acc] + last[acc]
+    accepted[todo[acc]] = True
+    p_new[todo[acc]], f_new[todo[acc]], g_new[todo[acc]] = trial[k], ft[k], gt[k]
+
+
 def _keep_best(best_p, best, idx, p, ex):
     better = ex < best[idx]
     best[idx[better]] = ex[better]
@@ -192,7 +240,9 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
         Smoothing temperatures; interpolation-started rows use only the lower half.
     stages : callable, optional
         The staged minimizer, :func:`bfgs_stages` (default) or :func:`newton_stages`
-        (whose ``fun`` also returns the Hessian).
+        (whose ``fun`` also returns the Hessian).  One with a true attribute
+        ``takes_rows`` is also given the grid rows it works on as ``rows=`` (the
+        compiled descent of :mod:`maglev_cli.mu.mixed_compiled`).
     values : callable, optional
         ``values(idx, p, t) -> (f_smooth, exact)`` on grid rows, for
         :func:`newton_stages`' line search and the choice of start below.
@@ -219,7 +269,10 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
             return values(idx, p, t)[1]
 
     def sub(rows):  # the keywords of a stage run on the grid rows ``rows``
-        return {} if values is None else {"values": lambda idx, q, t: values(rows[idx], q, t)}
+        kw = {} if values is None else {"values": lambda idx, q, t: values(rows[idx], q, t)}
+        if getattr(stages, "takes_rows", False):  # a stage that evaluates the rows itself
+            kw["rows"] = rows
+        return kw
     stop_below = np.broadcast_to(np.asarray(stop_below, dtype=float), (F,))
     if F < _MIN_WARM_GRID:
         return stages(fun, p0, free, tol, max_iter, step_max, temperatures, stop_below=stop_below,

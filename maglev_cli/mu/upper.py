@@ -22,10 +22,12 @@ orders of magnitude slower for dense grids; see :mod:`maglev_cli.mu`.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
 from maglev_cli.mu.common import ASINH_G_MAX, LOG_D_MAX, TEMPERATURES, Layout, many_blocks, scale
-from maglev_cli.mu.descent import bfgs_stages, newton_stages, warm_started_descent
+from maglev_cli.mu.descent import _BACKTRACKS, bfgs_stages, newton_stages, warm_started_descent
 from maglev_cli.mu.shapes import (gshape_gradient, gshape_parts, mean_gshape, mean_log_diag, n_gshape, n_shape,
     shape_factors, shape_gradient)
 
@@ -55,6 +57,9 @@ _MIXED_TEMPS = TEMPERATURES
 # (bench/mu_mixed.py, issue 17's target 50x).  Still off: one design worse and the ball
 # slower, for a speed-up that does not reach the target.
 _USE_NEWTON = False
+# The quasi-Newton mixed descent compiled per row (mu/mixed_compiled.py, numba) for
+# structures without repeated scalar blocks; False: the batched numpy descent.
+_COMPILED = True
 _NEWTON_TOL = 1e-3
 _NEWTON_ITERS = 30
 _NEWTON_TEMPS = TEMPERATURES
@@ -69,9 +74,17 @@ _NEWTON_TEMPS = TEMPERATURES
 # the bounds stay within 1e-3 (relative) of the fully converged five-stage descent at
 # a third of its cost.  Smaller structures (the papers' 2 to 5 blocks) keep the
 # schedule above unchanged.
+# Line searches of the small structures' descents put their remaining step lengths in
+# one objective call once the rejected rows times those lengths are at most _MERGE_ROWS
+# (descent._merged_backtracks: the same result, fewer calls; the objectives of the small
+# structures cost about 150 us per call and 5-6 us per row).
+_MERGE_ROWS = 64
 _MANY_TEMPS = TEMPERATURES[1:4]
 _MANY_ITERS = 30
 _MANY_TOL = 1e-4
+
+
+_merging_bfgs = partial(bfgs_stages, merge_rows=_MERGE_ROWS)
 
 
 def _osborne(M: np.ndarray, lay: Layout, sweeps: int = 12) -> np.ndarray:
@@ -217,7 +230,7 @@ def complex_upper(M, lay, tol, max_iter, stop_below=None):
         p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     elif nb > 1 or ns:
         p = warm_started_descent(lambda idx, q, t: _complex_objective(M[idx], lay, q, t), p0, free, tol, max_iter,
-                                 stop_below=stop)
+                                 stop_below=stop, stages=_merging_bfgs)
         p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     else:
         p = p0
@@ -511,8 +524,16 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
 
     # full D, G blocks converge more slowly (G far out): no cap below max_iter there
     iters = max_iter if lay.rep else min(max_iter, _MIXED_ITERS)
+    stages = _merging_bfgs
+    if _COMPILED and not _USE_NEWTON and not lay.rep:
+        # the same descent row by row in compiled code (imported here: it loads numba)
+        from maglev_cli.mu.mixed_compiled import CompiledMixedDescent
+
+        stages = CompiledMixedDescent(Mn, lay, _BACKTRACKS)
+        fun = stages.objective
     if lay.rep or not _USE_NEWTON:
-        p = warm_started_descent(fun, p0, free, _MIXED_TOL * tol, iters, stop_below=stop, temperatures=_MIXED_TEMPS)
+        p = warm_started_descent(fun, p0, free, _MIXED_TOL * tol, iters, stop_below=stop, temperatures=_MIXED_TEMPS,
+                                 stages=stages)
     else:
         def fun_h(idx, p, t):
             q = p.copy()
@@ -536,7 +557,8 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
                                  temperatures=_NEWTON_TEMPS, stages=newton_stages, values=val_h)
     p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     lam = fun(np.arange(F), p, TEMPERATURES[-1])[2]  # exact lambda_max at the returned scalings
-    p, lam = neighbour_polish(fun, p, lam, c, upper_c, free, ga, _MIXED_TOL * tol, iters, stop_below=stop)
+    p, lam = neighbour_polish(fun, p, lam, c, upper_c, free, ga, _MIXED_TOL * tol, iters, stop_below=stop,
+                              stages=stages)
     p[:, ga] = np.sinh(np.clip(p[:, ga], -ASINH_G_MAX, ASINH_G_MAX))
     beta = c * np.sqrt(np.maximum(lam, 0.0))
     improved = beta < upper_c
@@ -561,7 +583,7 @@ _POLISH_TEMPS = TEMPERATURES[2:]
 
 
 def neighbour_polish(fun, p, lam, c, upper_c, free, ga, tol, max_iter, stop_below=-np.inf,
-                     rtol=_POLISH_RTOL, sweeps=_POLISH_SWEEPS):
+                     rtol=_POLISH_RTOL, sweeps=_POLISH_SWEEPS, stages=None):
     """Polish upward outliers of the mixed bound along the grid with the neighbours' scalings.
 
     The mixed descent is not convex in its parameters and stops after a bounded
@@ -611,6 +633,9 @@ def neighbour_polish(fun, p, lam, c, upper_c, free, ga, tol, max_iter, stop_belo
         Relative excess over the smaller neighbour that flags a frequency.
     sweeps : int
         Rounds over the grid.
+    stages : callable, optional
+        The staged minimizer of the restarts (default: ``bfgs_stages`` with merged
+        backtracking); one with ``takes_rows`` is given the rows (``rows=``).
 
     Returns
     -------
@@ -650,8 +675,10 @@ def neighbour_polish(fun, p, lam, c, upper_c, free, ga, tol, max_iter, stop_belo
         rows = flag[moved]
         # restart the descent from the neighbour's point; it keeps the best exact value seen,
         # which is at most the start's
-        q, e = bfgs_stages(lambda idx, pp, t, rows=rows: fun(rows[idx], pp, t), best_p[moved], free, tol,
-                           max_iter, 2.0, temperatures=_POLISH_TEMPS, stop_below=stop_below[rows])
+        stages = _merging_bfgs if stages is None else stages
+        kw = {"rows": rows} if getattr(stages, "takes_rows", False) else {}
+        q, e = stages(lambda idx, pp, t, rows=rows: fun(rows[idx], pp, t), best_p[moved], free, tol, max_iter, 2.0,
+                      temperatures=_POLISH_TEMPS, stop_below=stop_below[rows], **kw)
         e = np.minimum(e, best[moved])
         q = np.where((e < best[moved])[:, None], q, best_p[moved])
         keep = e < lam[rows]

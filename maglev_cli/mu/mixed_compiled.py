@@ -1,0 +1,275 @@
+"""The mixed (D,G) descent compiled per frequency (numba), for structures without repeated scalar blocks.
+
+:func:`maglev_cli.mu.descent.bfgs_stages` runs the quasi-Newton descent of the mixed
+bound on all frequencies at once, one batched numpy call per step.  Its rows converge
+at different speeds, so the last steps of every temperature stage carry a handful of
+rows, and a call costs far more than its rows: on the ball's loop about 150 us per
+call of the objective (and as much again in the descent's own bookkeeping) against
+6 us per row (issue 17).  On a D-K grid of 160 frequencies three quarters of the
+mixed bound's time is such overhead.  This module runs the *same* descent row by row
+in compiled code: :func:`_descend_row` is :func:`bfgs_stages` for one row (the same
+directions, Armijo backtracking, BFGS update with the first-pair scaling, stopping
+tests and best-exact-value bookkeeping), and :func:`_objective` is
+:func:`maglev_cli.mu.upper._mixed_objective` with the ``asinh`` parametrization of G
+of :func:`maglev_cli.mu.upper._mixed_descent` (the same formulas; Fan, Tits and
+Doyle 1991 for the bound, the gradient as derived there).  The results agree with the
+numpy descent to rounding (the eigendecompositions come from another LAPACK call
+path), not bit for bit; tests/test_mu_compiled.py compares the two.
+
+Why our own code: the descent is ours (:mod:`maglev_cli.mu.descent`); numba (a
+well-kept JIT compiler for numpy code) compiles it, with its machine code cached
+beside this module after the first use (``cache=True``; a few seconds once per
+installation, then a fraction of a second per process).  This module (and numba) is
+imported on first use only, by :func:`maglev_cli.mu.upper._mixed_descent`: ``maglev``
+itself starts without it.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from maglev_cli.mu.common import ASINH_G_MAX, Layout
+
+
+def supported(lay: Layout) -> bool:
+    """Whether the compiled descent handles this structure: no repeated scalar blocks."""
+    return not lay.rep
+
+
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def objective(M, zb, wb, sw, sz, sb, nb, p, t, grad):
+    """Smoothed lambda_max of the mixed-bound matrix at p = [x, asinh g]; its gradient in ``grad``.
+
+    Returns (smoothed value, exact lambda_max).  As upper._mixed_objective on one row:
+    M' = D_z M D_w^-1 (d = exp x per block), G (nw x nz) with g_b at the real
+    positions, H = M'^H M' + j (G M' - M'^H G^H).
+    """
+    nz, nw = M.shape
+    ms = np.empty((nz, nw), dtype=np.complex128)
+    for i in range(nz):
+        for j in range(nw):
+            ms[i, j] = M[i, j] * np.exp(p[zb[i]] - p[wb[j]])
+    gam = np.empty(nb)
+    for b in range(nb):
+        gam[b] = min(max(p[nb + b], -ASINH_G_MAX), ASINH_G_MAX)
+    G = np.zeros((nw, nz), dtype=np.complex128)
+    for k in range(sw.size):
+        G[sw[k], sz[k]] = np.sinh(gam[sb[k]])
+    msh = np.conj(ms.T).copy()
+    gm = G @ ms
+    H = msh @ ms + 1j * (gm - np.conj(gm.T))
+    lam, V = np.linalg.eigh(H)
+    n = lam.size
+    top = lam[n - 1]
+    wk = np.exp((lam - top) / t)
+    tot = wk.sum()
+    wk /= tot
+    f = top + t * np.log(tot)
+    P = ms @ V
+    S = msh @ P
+    Q = np.conj(G.T) @ V
+    T = msh @ Q
+    for b in range(2 * nb):
+        grad[b] = 0.0
+    for i in range(nz):
+        acc = 0.0
+        for k in range(n):
+            acc += wk[k] * (abs(P[i, k]) ** 2 - (np.conj(Q[i, k]) * P[i, k]).imag)
+        grad[zb[i]] += 2.0 * acc
+    for j in range(nw):
+        acc = 0.0
+        for k in range(n):
+            acc += wk[k] * (-(np.conj(S[j, k]) * V[j, k]).real + (np.conj(T[j, k]) * V[j, k]).imag)
+        grad[wb[j]] += 2.0 * acc
+    for q in range(sw.size):
+        acc = 0.0
+        for k in range(n):
+            acc += wk[k] * (np.conj(V[sw[q], k]) * P[sz[q], k]).imag
+        grad[nb + sb[q]] += -2.0 * acc
+    for b in range(nb):  # chain rule of g = sinh(gamma)
+        grad[nb + b] *= np.cosh(gam[b])
+    return f, top
+
+@_jit
+def descend_row(M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max, temps, stop_below, n_backtracks):
+    """descent.bfgs_stages on one row: (best point, best exact value)."""
+    m = p0.size
+    k = fr.size
+    p = p0.copy()
+    g = np.empty(m)
+    gt = np.empty(m)
+    f, ex = objective(M, zb, wb, sw, sz, sb, nb, p, temps[0], g)
+    best_p = p.copy()
+    best = ex
+    if k == 0:
+        return best_p, best
+    Hinv = np.eye(k)
+    fresh = True
+    d = np.empty(k)
+    gi = np.empty(k)
+    trial = np.empty(m)
+    for stage in range(temps.size):
+        t = temps[stage]
+        if stage:
+            f, ex = objective(M, zb, wb, sw, sz, sb, nb, p, t, g)
+            if ex < best:
+                best = ex
+                best_p[:] = p
+        if not best >= stop_below:
+            continue
+        for _ in range(max_iter):
+            for a in range(k):
+                gi[a] = g[fr[a]]
+            slope = 0.0
+            for a in range(k):
+                acc = 0.0
+                for b in range(k):
+                    acc += Hinv[a, b] * gi[b]
+                d[a] = -acc
+                slope += gi[a] * d[a]
+            if slope >= 0:  # not a descent direction: restart from steepest descent
+                Hinv[:, :] = np.eye(k)
+                fresh = True
+                slope = 0.0
+                for a in range(k):
+                    d[a] = -gi[a]
+                    slope -= gi[a] * gi[a]
+            if -slope <= 0.1 * tol:
+                break
+            dmax = 0.0
+            for a in range(k):
+                dmax = max(dmax, abs(d[a]))
+            sc = min(1.0, step_max / max(dmax, 1e-300))
+            for a in range(k):
+                d[a] *= sc
+            slope *= sc
+            alpha = 1.0
+            accepted = False
+            ft = 0.0
+            for _bt in range(n_backtracks):
+                trial[:] = p
+                for a in range(k):
+                    trial[fr[a]] += alpha * d[a]
+                ft, et = objective(M, zb, wb, sw, sz, sb, nb, trial, t, gt)
+                if et < best:
+                    best = et
+                    best_p[:] = trial
+                if ft <= f + 1e-4 * alpha * slope:
+                    accepted = True
+                    break
+                alpha *= 0.2
+            if not accepted:  # no decrease: at the minimum to working precision
+                break
+            s = np.empty(k)
+            y = np.empty(k)
+            for a in range(k):
+                s[a] = trial[fr[a]] - p[fr[a]]
+                y[a] = gt[fr[a]] - g[fr[a]]
+            df = f - ft
+            p[:] = trial
+            f = ft
+            g[:] = gt
+            sy = 0.0
+            ss = 0.0
+            yy = 0.0
+            for a in range(k):
+                sy += s[a] * y[a]
+                ss += s[a] * s[a]
+                yy += y[a] * y[a]
+            if sy > 1e-14 * max(ss, 1e-300):
+                if fresh:  # first pair: scale the identity by s'y / y'y (Nocedal & Wright, eq. 6.20)
+                    Hinv[:, :] = (sy / yy) * np.eye(k)
+                    fresh = False
+                r = 1.0 / sy
+                Hy = Hinv @ y
+                yHy = 0.0
+                for a in range(k):
+                    yHy += y[a] * Hy[a]
+                for a in range(k):
+                    for b in range(k):
+                        Hinv[a, b] += (-r * (s[a] * Hy[b] + Hy[a] * s[b]) + (r * r * yHy + r) * s[a] * s[b])
+            gnorm = 0.0
+            for a in range(k):
+                gnorm = max(gnorm, abs(g[fr[a]]))
+            if df <= max(0.1 * tol, 1e-3 * t) or gnorm <= 0.1 * tol:
+                break
+            if best < stop_below:
+                break
+    return best_p, best
+
+@_jit
+def descend_rows(Mn, rows, zb, wb, sw, sz, sb, nb, P0, fr, tol, max_iter, step_max, temps, stop_below,
+                 n_backtracks):
+    A = rows.size
+    out = np.empty_like(P0)
+    best = np.empty(A)
+    for r in range(A):
+        out[r], best[r] = descend_row(Mn[rows[r]], zb, wb, sw, sz, sb, nb, P0[r], fr, tol, max_iter, step_max,
+                                      temps, stop_below[r], n_backtracks)
+    return out, best
+
+@_jit
+def objective_rows(Mn, rows, zb, wb, sw, sz, sb, nb, P, t):
+    A = rows.size
+    f = np.empty(A)
+    ex = np.empty(A)
+    grad = np.empty((A, P.shape[1]))
+    for r in range(A):
+        f[r], ex[r] = objective(Mn[rows[r]], zb, wb, sw, sz, sb, nb, P[r], t, grad[r])
+    return f, grad, ex
+
+class CompiledMixedDescent:
+    """The mixed descent's stages and objective on the normalized matrices ``Mn``, compiled per row.
+
+    A drop-in for :func:`maglev_cli.mu.descent.bfgs_stages` in
+    :func:`maglev_cli.mu.descent.warm_started_descent` (``takes_rows``: it is told which
+    rows of ``Mn`` it works on) and, through :meth:`objective`, for the numpy objective
+    ``fun(idx, p, t)`` of :func:`maglev_cli.mu.upper._mixed_descent`, whose parameters
+    ``p = [log d, asinh g]`` it shares.
+
+    Parameters
+    ----------
+    Mn : ndarray, complex, shape (F, nz, nw)
+        The matrices, normalized by the complex bound.
+    lay : Layout
+        The block structure's layout (no repeated scalar blocks: :func:`supported`).
+    n_backtracks : int
+        Step lengths per line search (those of ``bfgs_stages``).
+    """
+
+    takes_rows = True
+
+    def __init__(self, Mn: np.ndarray, lay: Layout, n_backtracks: int):
+        if not supported(lay):
+            raise ValueError("the compiled mixed descent does not take repeated scalar blocks")
+        self.Mn = np.ascontiguousarray(Mn, dtype=np.complex128)
+        self.nb = lay.nb
+        self.zb = np.argmax(lay.Ez, axis=1).astype(np.int64)
+        self.wb = np.argmax(lay.Ew, axis=1).astype(np.int64)
+        real = lay.s_real
+        self.sw = lay.wi[real].astype(np.int64)
+        self.sz = lay.zi[real].astype(np.int64)
+        self.sb = np.argmax(lay.Es[real], axis=1).astype(np.int64) if real.any() else np.zeros(0, np.int64)
+        self.n_backtracks = int(n_backtracks)
+
+    def _layout(self):
+        return self.zb, self.wb, self.sw, self.sz, self.sb, self.nb
+
+    def objective(self, idx, p, t):
+        """``fun(idx, p, t) -> (f_smooth, grad, exact)`` on the rows ``idx`` (p in asinh form)."""
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        return objective_rows(self.Mn, idx, *self._layout(), np.ascontiguousarray(p, dtype=float), float(t))
+
+    def __call__(self, fun, p0, free, tol, max_iter, step_max, temperatures, stop_below=-np.inf, rows=None):
+        """:func:`bfgs_stages`' arguments and result; ``fun`` is not called (the kernel has the objective)."""
+        A = p0.shape[0]
+        rows = np.arange(A) if rows is None else rows
+        stop = np.ascontiguousarray(np.broadcast_to(np.asarray(stop_below, dtype=float), (A,)))
+        return descend_rows(self.Mn, np.ascontiguousarray(rows, dtype=np.int64), *self._layout(),
+                             np.ascontiguousarray(p0, dtype=float), np.flatnonzero(free).astype(np.int64), float(tol),
+                             int(max_iter), float(step_max), np.asarray(temperatures, dtype=float), stop,
+                             self.n_backtracks)
