@@ -121,7 +121,8 @@ def _best_cpu(f, repeats: int = 20) -> float:
 def lapack_floor(M: np.ndarray, st, omega: np.ndarray) -> list[tuple[str, tuple, float, float]]:
     """The decompositions of one ``mu_bounds(M, st)`` call and their cost alone.
 
-    Every call of the routines in ``_DECOMPOSITIONS`` is counted by routine, matrix
+    Every call of the routines in ``_DECOMPOSITIONS`` is counted (on the numpy path of
+    the mixed descent, whose decompositions the compiled one repeats) by routine, matrix
     shape and, for the SVD, whether singular vectors are computed, weighted by its
     number of matrices (the batch size).  Each kind is then timed on a batch of 1000
     random matrices of its shape (Hermitian positive definite for ``eigh`` and
@@ -144,11 +145,18 @@ def lapack_floor(M: np.ndarray, st, omega: np.ndarray) -> list[tuple[str, tuple,
             return originals[name](a, *args, **kw)
         return call
 
+    from maglev_cli.mu import upper
+
+    compiled = upper._COMPILED
     try:
+        # the compiled mixed descent's eigendecompositions are not numpy calls: count the
+        # numpy descent's, which are the same (one eigh per objective row, same algorithm)
+        upper._COMPILED = False
         for name in _DECOMPOSITIONS:
             setattr(np.linalg, name, counting(name))
         mu_bounds(M, st, omega=omega)
     finally:
+        upper._COMPILED = compiled
         for name, f in originals.items():
             setattr(np.linalg, name, f)
     n_freq = M.shape[-1]

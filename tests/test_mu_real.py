@@ -125,9 +125,11 @@ def test_lapack_floor_counts_the_decompositions_of_the_bounds():
     M = bench.random_stable_response(omega)
     st = BlockStructure.of([Block("q1", "real_scalar"), Block("q2", "real_scalar"), Block("c3", "complex_scalar"),
                             Block("c4", "complex_scalar"), Block("c5", "complex_scalar")])
-    svd, eigh = np.linalg.svd, np.linalg.eigh
+    from maglev_cli.mu import upper
+
+    svd, eigh, compiled = np.linalg.svd, np.linalg.eigh, upper._COMPILED
     table = bench.lapack_floor(M, st, omega)
-    assert np.linalg.svd is svd and np.linalg.eigh is eigh
+    assert np.linalg.svd is svd and np.linalg.eigh is eigh and upper._COMPILED == compiled
     by_kind = {label: (shape, per_freq, cost) for label, shape, per_freq, cost in table}
     assert by_kind["svd (U, V)"][0] == (5, 5) and by_kind["svd (U, V)"][1] >= 1.0
     assert by_kind["eigh"][1] > 1.0  # the mixed descent: one eigh per objective row

@@ -242,7 +242,7 @@ def warm_started_descent(fun, p0, free, tol, max_iter, step_max=2.0, stop_below=
         The staged minimizer, :func:`bfgs_stages` (default) or :func:`newton_stages`
         (whose ``fun`` also returns the Hessian).  One with a true attribute
         ``takes_rows`` is also given the grid rows it works on as ``rows=`` (the
-        compiled descent of :mod:`maglev_cli.mu.mixed_compiled`).
+        compiled descent of :mod:`maglev_cli.mu.compiled_descent`).
     values : callable, optional
         ``values(idx, p, t) -> (f_smooth, exact)`` on grid rows, for
         :func:`newton_stages`' line search and the choice of start below.

@@ -57,8 +57,9 @@ _MIXED_TEMPS = TEMPERATURES
 # (bench/mu_mixed.py, issue 17's target 50x).  Still off: one design worse and the ball
 # slower, for a speed-up that does not reach the target.
 _USE_NEWTON = False
-# The quasi-Newton mixed descent compiled per row (mu/mixed_compiled.py, numba) for
-# structures without repeated scalar blocks; False: the batched numpy descent.
+# The quasi-Newton descents of the complex and the mixed bound compiled per row
+# (mu/compiled_descent.py, numba) for structures with at most 8 blocks and without
+# repeated scalar blocks; False: the batched numpy descent for every structure.
 _COMPILED = True
 _NEWTON_TOL = 1e-3
 _NEWTON_ITERS = 30
@@ -85,6 +86,17 @@ _MANY_TOL = 1e-4
 
 
 _merging_bfgs = partial(bfgs_stages, merge_rows=_MERGE_ROWS)
+
+
+def _compiled(M, lay, kind):
+    """The descent of the complex or mixed bound compiled per row (mu/compiled_descent.py).
+
+    Imported here, on first use: it loads numba (about a second per process).
+    """
+    from maglev_cli.mu import compiled_descent
+
+    code = compiled_descent.COMPLEX if kind == "complex" else compiled_descent.MIXED
+    return compiled_descent.CompiledDescent(M, lay, code, _BACKTRACKS)
 
 
 def _osborne(M: np.ndarray, lay: Layout, sweeps: int = 12) -> np.ndarray:
@@ -229,8 +241,15 @@ def complex_upper(M, lay, tol, max_iter, stop_below=None):
                                  temperatures=_MANY_TEMPS)
         p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     elif nb > 1 or ns:
-        p = warm_started_descent(lambda idx, q, t: _complex_objective(M[idx], lay, q, t), p0, free, tol, max_iter,
-                                 stop_below=stop, stages=_merging_bfgs)
+        if _COMPILED and not lay.rep:
+            stages = _compiled(M, lay, "complex")
+            fun = stages.objective
+        else:
+            stages = _merging_bfgs
+
+            def fun(idx, q, t):
+                return _complex_objective(M[idx], lay, q, t)
+        p = warm_started_descent(fun, p0, free, tol, max_iter, stop_below=stop, stages=stages)
         p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     else:
         p = p0
@@ -526,10 +545,7 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
     iters = max_iter if lay.rep else min(max_iter, _MIXED_ITERS)
     stages = _merging_bfgs
     if _COMPILED and not _USE_NEWTON and not lay.rep:
-        # the same descent row by row in compiled code (imported here: it loads numba)
-        from maglev_cli.mu.mixed_compiled import CompiledMixedDescent
-
-        stages = CompiledMixedDescent(Mn, lay, _BACKTRACKS)
+        stages = _compiled(Mn, lay, "mixed")
         fun = stages.objective
     if lay.rep or not _USE_NEWTON:
         p = warm_started_descent(fun, p0, free, _MIXED_TOL * tol, iters, stop_below=stop, temperatures=_MIXED_TEMPS,

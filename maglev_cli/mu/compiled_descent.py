@@ -1,27 +1,33 @@
-"""The mixed (D,G) descent compiled per frequency (numba), for structures without repeated scalar blocks.
+"""The mu upper bounds' quasi-Newton descents compiled per frequency (numba), for structures without repeated scalar blocks.
 
-:func:`maglev_cli.mu.descent.bfgs_stages` runs the quasi-Newton descent of the mixed
-bound on all frequencies at once, one batched numpy call per step.  Its rows converge
-at different speeds, so the last steps of every temperature stage carry a handful of
-rows, and a call costs far more than its rows: on the ball's loop about 150 us per
-call of the objective (and as much again in the descent's own bookkeeping) against
-6 us per row (issue 17).  On a D-K grid of 160 frequencies three quarters of the
-mixed bound's time is such overhead.  This module runs the *same* descent row by row
-in compiled code: :func:`_descend_row` is :func:`bfgs_stages` for one row (the same
-directions, Armijo backtracking, BFGS update with the first-pair scaling, stopping
-tests and best-exact-value bookkeeping), and :func:`_objective` is
-:func:`maglev_cli.mu.upper._mixed_objective` with the ``asinh`` parametrization of G
-of :func:`maglev_cli.mu.upper._mixed_descent` (the same formulas; Fan, Tits and
-Doyle 1991 for the bound, the gradient as derived there).  The results agree with the
-numpy descent to rounding (the eigendecompositions come from another LAPACK call
-path), not bit for bit; tests/test_mu_compiled.py compares the two.
+:func:`maglev_cli.mu.descent.bfgs_stages` runs the descents of the complex D bound and
+of the mixed (D,G) bound on all frequencies at once, one batched numpy call per step.
+Its rows converge at different speeds, so the last steps of every temperature stage
+carry a handful of rows, and a call costs far more than its rows: on the ball's loop
+about 150 us per call of the mixed objective (and as much again in the descent's own
+bookkeeping) against 6 us per row (issue 17).  On a D-K grid of 160 frequencies three
+quarters of the mixed bound's time was such overhead.  This module runs the *same*
+descent row by row in compiled code: :func:`descend_row` is :func:`bfgs_stages` for
+one row (the same directions, Armijo backtracking, BFGS update with the first-pair
+scaling, stopping tests and best-exact-value bookkeeping) on one of two objectives:
+
+- :func:`mixed_objective`: :func:`maglev_cli.mu.upper._mixed_objective` with the
+  ``asinh`` parametrization of G of :func:`maglev_cli.mu.upper._mixed_descent`
+  (Fan, Tits and Doyle 1991 for the bound, the gradient as derived there);
+- :func:`complex_objective`: :func:`maglev_cli.mu.upper._complex_objective`, the
+  smoothed ``log sigma_max^2`` of ``D M D^-1`` (Doyle 1982).
+
+The formulas are the numpy ones; the results agree with the numpy descent to
+rounding (the decompositions come from another LAPACK call path), not bit for bit:
+where the non-convex mixed descent takes another path, a few frequencies end up to
+1e-3 apart, either way.  tests/test_mu_compiled_descent.py compares the two.
 
 Why our own code: the descent is ours (:mod:`maglev_cli.mu.descent`); numba (a
 well-kept JIT compiler for numpy code) compiles it, with its machine code cached
-beside this module after the first use (``cache=True``; a few seconds once per
-installation, then a fraction of a second per process).  This module (and numba) is
-imported on first use only, by :func:`maglev_cli.mu.upper._mixed_descent`: ``maglev``
-itself starts without it.
+beside this module after the first use (``cache=True``; about 20 s once per
+installation, then about a second per process to import numba and load it).  This
+module (and numba) is imported on first use only, by :mod:`maglev_cli.mu.upper`:
+``maglev`` itself starts without it.
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from maglev_cli.mu.common import ASINH_G_MAX, Layout
+from maglev_cli.mu.common import ASINH_G_MAX, TEMPERATURES, Layout
 
 
 def supported(lay: Layout) -> bool:
@@ -41,7 +47,7 @@ _jit = numba.njit(cache=True, nogil=True)
 
 
 @_jit
-def objective(M, zb, wb, sw, sz, sb, nb, p, t, grad):
+def mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad):
     """Smoothed lambda_max of the mixed-bound matrix at p = [x, asinh g]; its gradient in ``grad``.
 
     Returns (smoothed value, exact lambda_max).  As upper._mixed_objective on one row:
@@ -94,15 +100,67 @@ def objective(M, zb, wb, sw, sz, sb, nb, p, t, grad):
         grad[nb + b] *= np.cosh(gam[b])
     return f, top
 
+
 @_jit
-def descend_row(M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max, temps, stop_below, n_backtracks):
+def complex_objective(M, zb, wb, nb, p, t, grad):
+    """Smoothed log sigma_max^2 of D M D^-1 at p = log d; its gradient in ``grad``.
+
+    Returns (smoothed value, exact log sigma_max^2).  As upper._complex_objective on one
+    row: d log sigma_k^2 / d x_b = 2 (|u_k|^2 - |v_k|^2) summed over block b's entries.
+    """
+    nz, nw = M.shape
+    ms = np.empty((nz, nw), dtype=np.complex128)
+    for i in range(nz):
+        for j in range(nw):
+            ms[i, j] = M[i, j] * np.exp(p[zb[i]] - p[wb[j]])
+    U, sv, Vh = np.linalg.svd(ms, full_matrices=False)
+    n = sv.size
+    floor = 1e-300 + 1e-17 * sv[0]
+    ls = np.empty(n)
+    for k in range(n):
+        ls[k] = 2.0 * np.log(max(sv[k], floor))
+    top = ls[0]
+    wk = np.exp((ls - top) / t)
+    tot = wk.sum()
+    wk /= tot
+    f = top + t * np.log(tot)
+    for b in range(p.size):
+        grad[b] = 0.0
+    for i in range(nz):
+        acc = 0.0
+        for k in range(n):
+            acc += wk[k] * abs(U[i, k]) ** 2
+        grad[zb[i]] += 2.0 * acc
+    for j in range(nw):
+        acc = 0.0
+        for k in range(n):
+            acc += wk[k] * abs(Vh[k, j]) ** 2
+        grad[wb[j]] -= 2.0 * acc
+    return f, top
+
+
+# which objective a kernel runs (the ``kind`` argument below)
+MIXED = 0
+COMPLEX = 1
+
+
+@_jit
+def objective(kind, M, zb, wb, sw, sz, sb, nb, p, t, grad):
+    """The objective ``kind`` (MIXED or COMPLEX) at p: (smoothed value, exact value), gradient in ``grad``."""
+    if kind == COMPLEX:
+        return complex_objective(M, zb, wb, nb, p, t, grad)
+    return mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad)
+
+
+@_jit
+def descend_row(kind, M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max, temps, stop_below, n_backtracks):
     """descent.bfgs_stages on one row: (best point, best exact value)."""
     m = p0.size
     k = fr.size
     p = p0.copy()
     g = np.empty(m)
     gt = np.empty(m)
-    f, ex = objective(M, zb, wb, sw, sz, sb, nb, p, temps[0], g)
+    f, ex = objective(kind, M, zb, wb, sw, sz, sb, nb, p, temps[0], g)
     best_p = p.copy()
     best = ex
     if k == 0:
@@ -115,7 +173,7 @@ def descend_row(M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max, temp
     for stage in range(temps.size):
         t = temps[stage]
         if stage:
-            f, ex = objective(M, zb, wb, sw, sz, sb, nb, p, t, g)
+            f, ex = objective(kind, M, zb, wb, sw, sz, sb, nb, p, t, g)
             if ex < best:
                 best = ex
                 best_p[:] = p
@@ -154,7 +212,7 @@ def descend_row(M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max, temp
                 trial[:] = p
                 for a in range(k):
                     trial[fr[a]] += alpha * d[a]
-                ft, et = objective(M, zb, wb, sw, sz, sb, nb, trial, t, gt)
+                ft, et = objective(kind, M, zb, wb, sw, sz, sb, nb, trial, t, gt)
                 if et < best:
                     best = et
                     best_p[:] = trial
@@ -201,75 +259,87 @@ def descend_row(M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max, temp
                 break
     return best_p, best
 
+
 @_jit
-def descend_rows(Mn, rows, zb, wb, sw, sz, sb, nb, P0, fr, tol, max_iter, step_max, temps, stop_below,
+def descend_rows(kind, Mn, rows, zb, wb, sw, sz, sb, nb, P0, fr, tol, max_iter, step_max, temps, stop_below,
                  n_backtracks):
+    """:func:`descend_row` on the rows ``rows`` of ``Mn``: (best points, best exact values)."""
     A = rows.size
     out = np.empty_like(P0)
     best = np.empty(A)
     for r in range(A):
-        out[r], best[r] = descend_row(Mn[rows[r]], zb, wb, sw, sz, sb, nb, P0[r], fr, tol, max_iter, step_max,
+        out[r], best[r] = descend_row(kind, Mn[rows[r]], zb, wb, sw, sz, sb, nb, P0[r], fr, tol, max_iter, step_max,
                                       temps, stop_below[r], n_backtracks)
     return out, best
 
+
 @_jit
-def objective_rows(Mn, rows, zb, wb, sw, sz, sb, nb, P, t):
+def objective_rows(kind, Mn, rows, zb, wb, sw, sz, sb, nb, P, t):
+    """:func:`objective` on the rows ``rows`` of ``Mn`` at the points ``P``: (smoothed, gradient, exact)."""
     A = rows.size
     f = np.empty(A)
     ex = np.empty(A)
     grad = np.empty((A, P.shape[1]))
     for r in range(A):
-        f[r], ex[r] = objective(Mn[rows[r]], zb, wb, sw, sz, sb, nb, P[r], t, grad[r])
+        f[r], ex[r] = objective(kind, Mn[rows[r]], zb, wb, sw, sz, sb, nb, P[r], t, grad[r])
     return f, grad, ex
 
-class CompiledMixedDescent:
-    """The mixed descent's stages and objective on the normalized matrices ``Mn``, compiled per row.
+
+class CompiledDescent:
+    """A descent's stages and objective on the matrices ``M``, compiled per row.
 
     A drop-in for :func:`maglev_cli.mu.descent.bfgs_stages` in
     :func:`maglev_cli.mu.descent.warm_started_descent` (``takes_rows``: it is told which
-    rows of ``Mn`` it works on) and, through :meth:`objective`, for the numpy objective
-    ``fun(idx, p, t)`` of :func:`maglev_cli.mu.upper._mixed_descent`, whose parameters
-    ``p = [log d, asinh g]`` it shares.
+    rows of ``M`` it works on) and, through :meth:`objective`, for the numpy objective
+    ``fun(idx, p, t)`` it replaces, whose parameters it shares: ``p = log d`` for the
+    complex bound (:func:`maglev_cli.mu.upper.complex_upper`), ``p = [log d, asinh g]``
+    for the mixed bound (:func:`maglev_cli.mu.upper._mixed_descent`).
 
     Parameters
     ----------
-    Mn : ndarray, complex, shape (F, nz, nw)
-        The matrices, normalized by the complex bound.
+    M : ndarray, complex, shape (F, nz, nw)
+        The matrices (for the mixed bound normalized by the complex bound).
     lay : Layout
         The block structure's layout (no repeated scalar blocks: :func:`supported`).
+    kind : int
+        ``MIXED`` or ``COMPLEX``: the objective.
     n_backtracks : int
         Step lengths per line search (those of ``bfgs_stages``).
     """
 
     takes_rows = True
 
-    def __init__(self, Mn: np.ndarray, lay: Layout, n_backtracks: int):
+    def __init__(self, M: np.ndarray, lay: Layout, kind: int, n_backtracks: int):
         if not supported(lay):
-            raise ValueError("the compiled mixed descent does not take repeated scalar blocks")
-        self.Mn = np.ascontiguousarray(Mn, dtype=np.complex128)
-        self.nb = lay.nb
+            raise ValueError("the compiled descent does not take repeated scalar blocks (their full D, G)")
+        if kind not in (MIXED, COMPLEX):
+            raise ValueError(f"unknown objective kind {kind!r}")
+        self.M = np.ascontiguousarray(M, dtype=np.complex128)
+        self.kind = int(kind)
         self.zb = np.argmax(lay.Ez, axis=1).astype(np.int64)
         self.wb = np.argmax(lay.Ew, axis=1).astype(np.int64)
         real = lay.s_real
         self.sw = lay.wi[real].astype(np.int64)
         self.sz = lay.zi[real].astype(np.int64)
         self.sb = np.argmax(lay.Es[real], axis=1).astype(np.int64) if real.any() else np.zeros(0, np.int64)
+        self.nb = lay.nb
         self.n_backtracks = int(n_backtracks)
 
     def _layout(self):
         return self.zb, self.wb, self.sw, self.sz, self.sb, self.nb
 
     def objective(self, idx, p, t):
-        """``fun(idx, p, t) -> (f_smooth, grad, exact)`` on the rows ``idx`` (p in asinh form)."""
+        """``fun(idx, p, t) -> (f_smooth, grad, exact)`` on the rows ``idx``."""
         idx = np.ascontiguousarray(idx, dtype=np.int64)
-        return objective_rows(self.Mn, idx, *self._layout(), np.ascontiguousarray(p, dtype=float), float(t))
+        return objective_rows(self.kind, self.M, idx, *self._layout(), np.ascontiguousarray(p, dtype=float), float(t))
 
-    def __call__(self, fun, p0, free, tol, max_iter, step_max, temperatures, stop_below=-np.inf, rows=None):
+    def __call__(self, fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURES, stop_below=-np.inf,
+                 rows=None):
         """:func:`bfgs_stages`' arguments and result; ``fun`` is not called (the kernel has the objective)."""
         A = p0.shape[0]
         rows = np.arange(A) if rows is None else rows
         stop = np.ascontiguousarray(np.broadcast_to(np.asarray(stop_below, dtype=float), (A,)))
-        return descend_rows(self.Mn, np.ascontiguousarray(rows, dtype=np.int64), *self._layout(),
-                             np.ascontiguousarray(p0, dtype=float), np.flatnonzero(free).astype(np.int64), float(tol),
-                             int(max_iter), float(step_max), np.asarray(temperatures, dtype=float), stop,
-                             self.n_backtracks)
+        return descend_rows(self.kind, self.M, np.ascontiguousarray(rows, dtype=np.int64), *self._layout(),
+                            np.ascontiguousarray(p0, dtype=float), np.flatnonzero(free).astype(np.int64), float(tol),
+                            int(max_iter), float(step_max), np.asarray(temperatures, dtype=float), stop,
+                            self.n_backtracks)

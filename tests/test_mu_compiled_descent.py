@@ -1,0 +1,120 @@
+"""The compiled descents (maglev_cli/mu/compiled_descent.py) against the batched numpy descents they replace.
+
+The reference is the numpy code of maglev_cli/mu/upper.py and mu/descent.py (the objectives
+``_complex_objective`` and ``_mixed_objective``, the latter with the asinh parametrization of
+``_mixed_descent``, and the whole bounds with ``upper._COMPILED = False``); the bounds of
+both carry their own certificates (tests/test_mu.py: ``_check_upper_is_exact`` and
+test_mixed_bounds_are_ordered_and_certified run the compiled path).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maglev_cli.mu import upper
+from maglev_cli.mu.bounds import mu_bounds
+from maglev_cli.mu.common import ASINH_G_MAX, Layout
+from maglev_cli.uncertainty import Block, BlockStructure
+from tests.test_mu import _crandn
+from tests.test_mu_real import _bench_module
+
+compiled_descent = pytest.importorskip("maglev_cli.mu.compiled_descent")
+
+_BALL = [Block("delta_i", "real_scalar"), Block("delta_x", "real_scalar"), Block("delta_M", "real_scalar"),
+         Block("Delta_i", "complex_scalar"), Block("Delta_perf", "complex_scalar")]
+
+
+def _numpy_objective(M, lay, p, t):
+    """upper._mixed_objective in the descent's parameters [log d, asinh g] (upper._mixed_descent's ``fun``)."""
+    nb = lay.nb
+    q = p.copy()
+    gam = np.clip(p[:, nb:], -ASINH_G_MAX, ASINH_G_MAX)
+    q[:, nb:] = np.sinh(gam)
+    f, grad, ex = upper._mixed_objective(M, lay, q, t)
+    grad[:, nb:] *= np.cosh(gam)
+    return f, grad, ex
+
+
+@pytest.mark.parametrize("blocks", [
+    _BALL,
+    [Block("r1", "real_scalar"), Block("F", "complex_full", n_w=2, n_z=2), Block("c", "complex_scalar"),
+     Block("r2", "real_scalar")],
+    [Block("F", "complex_full", n_w=2, n_z=3), Block("r", "real_scalar"), Block("c", "complex_scalar")],
+], ids=["ball", "full_block", "nonsquare_full"])
+def test_compiled_objective_matches_the_numpy_objective(blocks):
+    rng = np.random.default_rng(3)
+    st = BlockStructure.of(blocks)
+    lay = Layout(st)
+    A = 50
+    M = np.moveaxis(_crandn(rng, st.n_z, st.n_w, A), -1, 0)
+    p = np.concatenate([rng.normal(0, 1, (A, lay.nb)), rng.normal(0, 2, (A, lay.nb))], axis=1)
+    p[:, lay.nb - 1] = 0.0
+    kernel = compiled_descent.CompiledDescent(M, lay, compiled_descent.MIXED, 6)
+    for t in (3e-2, 3e-6):
+        f0, g0, e0 = _numpy_objective(M, lay, p, t)
+        f1, g1, e1 = kernel.objective(np.arange(A), p, t)
+        np.testing.assert_allclose(f1, f0, rtol=1e-10)
+        np.testing.assert_allclose(e1, e0, rtol=1e-10)
+        # the numpy objective has gradient entries for every g; the descent uses the real blocks' only
+        scale = np.abs(g0).max(axis=1, keepdims=True)
+        np.testing.assert_allclose(g1 / scale, g0 / scale, atol=1e-10)
+
+
+def test_compiled_complex_objective_matches_the_numpy_objective():
+    rng = np.random.default_rng(4)
+    st = BlockStructure.of([Block("F", "complex_full", n_w=2, n_z=3), Block("c1", "complex_scalar"),
+                            Block("c2", "complex_scalar")])
+    lay = Layout(st)
+    A = 50
+    M = np.moveaxis(_crandn(rng, st.n_z, st.n_w, A), -1, 0)
+    p = rng.normal(0, 1, (A, lay.nb))
+    p[:, -1] = 0.0
+    kernel = compiled_descent.CompiledDescent(M, lay, compiled_descent.COMPLEX, 6)
+    for t in (3e-2, 3e-6):
+        f0, g0, e0 = upper._complex_objective(M, lay, p, t)
+        f1, g1, e1 = kernel.objective(np.arange(A), p, t)
+        np.testing.assert_allclose(f1, f0, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(e1, e0, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(g1, g0, atol=1e-10)
+
+
+def test_compiled_complex_bound_equals_the_numpy_bound(monkeypatch):
+    # the complex bound is convex in log d (Sezginer and Overton 1990): both descents reach
+    # the same infimum, to the descent's tolerance
+    bench = _bench_module()
+    omega = np.logspace(-2, 4, 200)
+    M = bench.random_stable_response(omega)
+    st = BlockStructure.of([Block(f"c{i}", "complex_scalar") for i in range(5)])
+    compiled = mu_bounds(M, st, omega=omega)
+    monkeypatch.setattr(upper, "_COMPILED", False)
+    reference = mu_bounds(M, st, omega=omega)
+    np.testing.assert_allclose(compiled.upper, reference.upper, rtol=1e-5)
+
+
+def test_compiled_descent_follows_the_numpy_descent(monkeypatch):
+    # The same quasi-Newton descent (directions, line search, stopping tests) row by row:
+    # only the rounding of the eigendecompositions differs, so the bounds agree to the
+    # descent's tolerance almost everywhere, and where the non-convex descent takes
+    # another path (a handful of frequencies) by no more than a few 1e-3.
+    bench = _bench_module()
+    omega = np.logspace(-2, 4, 200)
+    M = bench.random_stable_response(omega)
+    st = BlockStructure.of(_BALL)
+    compiled = mu_bounds(M, st, omega=omega)
+    monkeypatch.setattr(upper, "_COMPILED", False)
+    reference = mu_bounds(M, st, omega=omega)
+    rel = compiled.upper / reference.upper - 1.0
+    assert np.mean(np.abs(rel) <= 1e-6) >= 0.95, np.sort(np.abs(rel))[-12:]
+    assert np.abs(rel).max() <= 5e-3
+    assert abs(compiled.peak_upper / reference.peak_upper - 1.0) <= 1e-6
+    assert np.all(compiled.lower <= compiled.upper)
+    assert compiled.mixed_improved.sum() >= 0.9 * reference.mixed_improved.sum()
+
+
+def test_repeated_scalar_blocks_keep_the_numpy_descent():
+    st = BlockStructure.of([Block("r", "real_scalar", n_w=2, n_z=2), Block("c", "complex_scalar")])
+    lay = Layout(st)
+    assert not compiled_descent.supported(lay)
+    with pytest.raises(ValueError, match="repeated"):
+        compiled_descent.CompiledDescent(np.zeros((1, 3, 3), complex), lay, compiled_descent.MIXED, 6)
