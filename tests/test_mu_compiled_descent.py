@@ -80,16 +80,26 @@ def test_compiled_complex_objective_matches_the_numpy_objective():
 
 
 def test_compiled_complex_bound_equals_the_numpy_bound(monkeypatch):
-    # the complex bound is convex in log d (Sezginer and Overton 1990): both descents reach
-    # the same infimum, to the descent's tolerance
+    # the complex bound (mixed=False: the real blocks get it too, and the compiled descent
+    # runs for structures with real blocks) is convex in log d (Sezginer and Overton 1990):
+    # both descents reach the same infimum, to the descent's tolerance
     bench = _bench_module()
     omega = np.logspace(-2, 4, 200)
     M = bench.random_stable_response(omega)
-    st = BlockStructure.of([Block(f"c{i}", "complex_scalar") for i in range(5)])
-    compiled = mu_bounds(M, st, omega=omega)
+    st = BlockStructure.of(_BALL)
+    compiled = mu_bounds(M, st, omega=omega, mixed=False)
     monkeypatch.setattr(upper, "_COMPILED", False)
-    reference = mu_bounds(M, st, omega=omega)
+    reference = mu_bounds(M, st, omega=omega, mixed=False)
     np.testing.assert_allclose(compiled.upper, reference.upper, rtol=1e-5)
+
+
+def test_complex_only_structures_keep_the_numpy_descent(monkeypatch):
+    # complex-only structures never load the compiled code (a second per process for little)
+    called = []
+    monkeypatch.setattr(upper, "_compiled", lambda *a: called.append(a))
+    st = BlockStructure.of([Block(f"c{i}", "complex_scalar") for i in range(3)])
+    mu_bounds(_crandn(np.random.default_rng(0), 3, 3, 40), st)
+    assert not called
 
 
 def test_compiled_descent_follows_the_numpy_descent(monkeypatch):

@@ -30,10 +30,16 @@ def _bench_module():
     return mod
 
 
-def test_inverse_iteration_tracks_the_eigenpair_of_lapack():
+@pytest.mark.parametrize("track", ["numpy", "compiled"])
+def test_inverse_iteration_tracks_the_eigenpair_of_lapack(track):
     # Start from an eigenpair of A0 and track it on A0 + E (|E| ~ 1e-2): the result
     # must be the eigenvalue of numpy's eig nearest to the start, with x, y its right
-    # and left eigenvectors (y^H x = 1).
+    # and left eigenvectors (y^H x = 1); the batched numpy iteration and the compiled
+    # one (mu/compiled_tracking.py, with its own LU solves) alike.
+    if track == "numpy":
+        tracker = _inverse_iteration
+    else:
+        tracker = pytest.importorskip("maglev_cli.mu.compiled_tracking").inverse_iteration_rows
     rng = np.random.default_rng(11)
     R, n = 200, 5
     A0 = _crandn(rng, R, n, n)
@@ -42,7 +48,7 @@ def test_inverse_iteration_tracks_the_eigenpair_of_lapack():
     k = rng.integers(0, n, R)
     pick = np.arange(R)
     A = A0 + 1e-2 * _crandn(rng, R, n, n)
-    lam, x, y, ok = _inverse_iteration(A, lam0[pick, k], X0[pick, :, k], Y0[pick, :, k])
+    lam, x, y, ok = tracker(A, lam0[pick, k], X0[pick, :, k].copy(), Y0[pick, :, k].copy(), 4, 1e-12)
     assert ok.mean() > 0.95
     ref = np.linalg.eigvals(A)
     nearest = ref[pick, np.argmin(np.abs(ref - lam0[pick, k][:, None]), axis=1)]
@@ -50,6 +56,23 @@ def test_inverse_iteration_tracks_the_eigenpair_of_lapack():
     np.testing.assert_allclose(np.einsum("ri,ri->r", np.conj(y), x)[ok], 1.0, rtol=1e-10)
     res = np.linalg.norm(np.einsum("rij,rj->ri", A, x) - lam[:, None] * x, axis=1)
     assert np.all(res[ok] <= 1e-10 * np.linalg.norm(A.reshape(R, -1), axis=1)[ok])
+
+
+def test_compiled_tracking_stops_only_the_row_whose_shift_is_singular():
+    # A = diag(1, 2, 3) tracked from its exact eigenpair (1, e1, e1): the shift is nudged
+    # off the eigenvalue by 1e-13 and the solve stays finite, so the row converges; a zero
+    # matrix makes every shift singular (scale 0): that row alone ends unconverged, with
+    # its start kept, and the other rows are not affected.
+    kernel = pytest.importorskip("maglev_cli.mu.compiled_tracking").inverse_iteration_rows
+    A = np.zeros((3, 3, 3), complex)
+    A[0] = np.diag([1.0, 2.0, 3.0])
+    A[2] = np.diag([1.0, 2.0, 3.0]) + 0.1j
+    e1 = np.eye(3, dtype=complex)[0]
+    lam, x, y, ok = kernel(A, np.array([1.0, 1.0, 1.0 + 0.1j]), np.stack([e1] * 3), np.stack([e1] * 3), 4, 1e-12)
+    assert ok[0] and ok[2] and not ok[1]
+    np.testing.assert_allclose(lam[0], 1.0, atol=1e-12)
+    np.testing.assert_allclose(x[1], e1)
+    assert np.isfinite(lam).all()
 
 
 def test_real_two_blocks_on_a_smooth_grid_against_closed_form():

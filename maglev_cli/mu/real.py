@@ -30,6 +30,10 @@ _REAL_ENOUGH = 1e-13
 # relative eigen-residuals of the tracked pairs: during the search, and when certified
 _TRACK_SEARCH = 1e-8
 _TRACK_EXACT = 1e-12
+# The eigenpair tracking compiled per row (mu/compiled_tracking.py, numba): the search
+# makes many calls on few rows, where a batched call costs far more than its rows.
+# False: the batched numpy iteration (_inverse_iteration).
+_COMPILED = True
 
 
 class _RealEig:
@@ -75,7 +79,7 @@ class _RealEig:
         if prev is None:
             lam, x, y = self._select(Md)
         else:
-            lam, x, y, ok = _inverse_iteration(Md, *prev, rtol=self.rtol)
+            lam, x, y, ok = _track(Md, *prev, rtol=self.rtol)
             bad = np.flatnonzero(~ok)
             if bad.size:
                 lam[bad], x[bad], y[bad] = self._select(Md[bad], prev[0][bad])
@@ -107,6 +111,18 @@ class _RealEig:
         c_real = (yM[:, self.sw] * x[:, self.sz]) @ self.Es
         c_cplx = 1j * ((yM * np.einsum("rwz,rz->rw", d, x)) @ lay.Ew)
         return np.where(lay.is_real, c_real, c_cplx)
+
+
+def _track(A, lam0, x0, y0, iters=4, rtol=1e-12):
+    """:func:`_inverse_iteration`, compiled per row where ``_COMPILED`` (mu/compiled_tracking.py)."""
+    if not _COMPILED:
+        return _inverse_iteration(A, lam0, x0, y0, iters=iters, rtol=rtol)
+    from maglev_cli.mu.compiled_tracking import inverse_iteration_rows  # loads numba: on first use
+
+    return inverse_iteration_rows(np.ascontiguousarray(A, dtype=np.complex128),
+                                  np.ascontiguousarray(lam0, dtype=np.complex128),
+                                  np.ascontiguousarray(x0, dtype=np.complex128),
+                                  np.ascontiguousarray(y0, dtype=np.complex128), int(iters), float(rtol))
 
 
 def _inverse_iteration(A, lam0, x0, y0, iters=4, rtol=1e-12):

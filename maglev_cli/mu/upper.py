@@ -58,8 +58,12 @@ _MIXED_TEMPS = TEMPERATURES
 # slower, for a speed-up that does not reach the target.
 _USE_NEWTON = False
 # The quasi-Newton descents of the complex and the mixed bound compiled per row
-# (mu/compiled_descent.py, numba) for structures with at most 8 blocks and without
-# repeated scalar blocks; False: the batched numpy descent for every structure.
+# (mu/compiled_descent.py, numba) for structures with real blocks, at most 8 blocks and
+# no repeated scalar blocks (the ball's and amb_axis's): there the mixed bound's batched
+# descent was three quarters call overhead.  Complex-only structures (the beam's, the
+# stage's) keep the batched descent: their bounds cost little, and importing numba and
+# loading the compiled code would add about a second to each process (the beam's
+# design 9.8 -> 10.7 s when they were compiled too).  False: numpy for every structure.
 _COMPILED = True
 _NEWTON_TOL = 1e-3
 _NEWTON_ITERS = 30
@@ -241,7 +245,7 @@ def complex_upper(M, lay, tol, max_iter, stop_below=None):
                                  temperatures=_MANY_TEMPS)
         p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     elif nb > 1 or ns:
-        if _COMPILED and not lay.rep:
+        if _COMPILED and not lay.rep and lay.any_real:
             stages = _compiled(M, lay, "complex")
             fun = stages.objective
         else:
