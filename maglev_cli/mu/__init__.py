@@ -7,6 +7,8 @@
 - :mod:`~maglev_cli.mu.real`: the real-block certificates of the lower bound;
 - :mod:`~maglev_cli.mu.shapes`: full D/G blocks for repeated scalars;
 - :mod:`~maglev_cli.mu.descent`, :mod:`~maglev_cli.mu.common`: the shared descent and block layout;
+- :mod:`~maglev_cli.mu.compiled_descent`, :mod:`~maglev_cli.mu.compiled_tracking`: the descent and the
+  lower bound's eigenpair tracking compiled per frequency (numba), for small structures with real blocks;
 - :mod:`~maglev_cli.mu.lmi_bound`: the mixed bound at one frequency as an LMI (peak polish, test reference);
 - :mod:`~maglev_cli.mu.refine_lmi`: the same LMI on the block-balanced matrix, its bound re-proven in numpy
   (the fallback of the LMI designs' robust-performance check where the descent's gap is large);
