@@ -128,3 +128,17 @@ def test_repeated_scalar_blocks_keep_the_numpy_descent():
     assert not compiled_descent.supported(lay)
     with pytest.raises(ValueError, match="repeated"):
         compiled_descent.CompiledDescent(np.zeros((1, 3, 3), complex), lay, compiled_descent.MIXED, 6)
+
+
+def test_an_overflowing_point_gets_an_infinite_value_not_an_exception():
+    # numba's eigh and svd raise on inf or nan; a point whose scalings overflow exp must
+    # come back as +inf (rejected by the line search), as a nan does in the numpy code
+    st = BlockStructure.of(_BALL)
+    lay = Layout(st)
+    M = np.moveaxis(_crandn(np.random.default_rng(5), 5, 5, 2), -1, 0)
+    p = np.zeros((2, 2 * lay.nb))
+    p[1, 0] = 800.0  # exp(800) overflows
+    for kind, q in ((compiled_descent.MIXED, p), (compiled_descent.COMPLEX, p[:, :lay.nb].copy())):
+        f, grad, ex = compiled_descent.CompiledDescent(M, lay, kind, 6).objective(np.arange(2), q, 1e-3)
+        assert np.isfinite(f[0]) and np.isfinite(ex[0])
+        assert f[1] == np.inf and ex[1] == np.inf and np.all(grad[1] == 0)

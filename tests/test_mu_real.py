@@ -73,6 +73,11 @@ def test_compiled_tracking_stops_only_the_row_whose_shift_is_singular():
     np.testing.assert_allclose(lam[0], 1.0, atol=1e-12)
     np.testing.assert_allclose(x[1], e1)
     assert np.isfinite(lam).all()
+    # a zero start vector (its solve is zero, its normalization a division by zero) ends its
+    # row unconverged instead of raising (numba's complex division raises on zero)
+    zero = np.zeros(3, complex)
+    lam, x, y, ok = kernel(A[:1].copy(), np.array([1.0 + 0j]), zero[None], zero[None], 4, 1e-12)
+    assert not ok[0]
 
 
 def test_real_two_blocks_on_a_smooth_grid_against_closed_form():

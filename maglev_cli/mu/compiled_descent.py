@@ -43,7 +43,26 @@ def supported(lay: Layout) -> bool:
     return not lay.rep
 
 
-_jit = numba.njit(cache=True, nogil=True)
+# error_model="numpy": a division by zero gives inf or nan (then caught by the finiteness tests) as in
+# the numpy code, instead of raising ZeroDivisionError
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+@_jit
+def _finite_matrix(A):
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if not (np.isfinite(A[i, j].real) and np.isfinite(A[i, j].imag)):
+                return False
+    return True
+
+
+@_jit
+def _no_value(grad):
+    """The objective where the scaled matrix overflowed (numba's decompositions refuse inf and
+    nan): +inf, which no line search accepts and no best value keeps, and a zero gradient."""
+    grad[:] = 0.0
+    return np.inf, np.inf
 
 
 @_jit
@@ -68,6 +87,8 @@ def mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad):
     msh = np.conj(ms.T).copy()
     gm = G @ ms
     H = msh @ ms + 1j * (gm - np.conj(gm.T))
+    if not _finite_matrix(H):
+        return _no_value(grad)
     lam, V = np.linalg.eigh(H)
     n = lam.size
     top = lam[n - 1]
@@ -113,6 +134,8 @@ def complex_objective(M, zb, wb, nb, p, t, grad):
     for i in range(nz):
         for j in range(nw):
             ms[i, j] = M[i, j] * np.exp(p[zb[i]] - p[wb[j]])
+    if not _finite_matrix(ms):
+        return _no_value(grad)
     U, sv, Vh = np.linalg.svd(ms, full_matrices=False)
     n = sv.size
     floor = 1e-300 + 1e-17 * sv[0]

@@ -22,7 +22,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-_jit = numba.njit(cache=True, nogil=True)
+# error_model="numpy": a division by zero gives inf or nan (then caught by the finiteness tests) as in
+# the numpy code, instead of raising ZeroDivisionError
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
 @_jit
@@ -133,9 +135,12 @@ def _track_row(A, lam0, x0, y0, iters, rtol):
         xa, ya, ok = _lu_solve_both(A, sig, x, y)
         if not ok:
             break
-        nx = _norm(xa)
+        # (numba's complex division raises on a zero divisor whatever the error model:
+        # divide by multiplying with a float reciprocal, inf for a zero vector, which the
+        # finiteness test below then catches)
+        inx = 1.0 / _norm(xa)
         for i in range(n):
-            xa[i] /= nx
+            xa[i] *= inx
         yx = 0j
         for i in range(n):
             yx += np.conj(ya[i]) * xa[i]

@@ -55,7 +55,9 @@ _MIXED_TEMPS = TEMPERATURES
 # spindle's robust designs identical; ball design 52.8 / 63.4 s wall (its dk controller's
 # nonlinear gap-range study, 3 / 15 s) and the mixed bound 149x / 131x one SVD
 # (bench/mu_mixed.py, issue 17's target 50x).  Still off: one design worse and the ball
-# slower, for a speed-up that does not reach the target.
+# slower, for a speed-up that does not reach the target; and since the quasi-Newton
+# descent runs compiled (_COMPILED below) the batched Newton descent is the slower one
+# (ball loop, 1000 frequencies: 117x against 82x one SVD, bench/mu_mixed.py --newton).
 _USE_NEWTON = False
 # The quasi-Newton descents of the complex and the mixed bound compiled per row
 # (mu/compiled_descent.py, numba) for structures with real blocks, at most 8 blocks and
