@@ -12,14 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maglev_cli.mu import upper
+from maglev_cli.mu import compiled_descent, upper
 from maglev_cli.mu.bounds import mu_bounds
 from maglev_cli.mu.common import ASINH_G_MAX, Layout
 from maglev_cli.uncertainty import Block, BlockStructure
 from tests.test_mu import _crandn
 from tests.test_mu_real import _bench_module
 
-compiled_descent = pytest.importorskip("maglev_cli.mu.compiled_descent")
 
 _BALL = [Block("delta_i", "real_scalar"), Block("delta_x", "real_scalar"), Block("delta_M", "real_scalar"),
          Block("Delta_i", "complex_scalar"), Block("Delta_perf", "complex_scalar")]

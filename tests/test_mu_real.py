@@ -16,6 +16,7 @@ import pytest
 
 from maglev_cli.mu.bounds import mu_bounds
 from maglev_cli.mu.lmi_bound import lmi_mixed_upper
+from maglev_cli.mu.compiled_tracking import track_rows
 from maglev_cli.mu.real import _inverse_iteration
 from maglev_cli.uncertainty import Block, BlockStructure
 from tests.test_mu import _check_upper_is_exact, _check_worst, _crandn, _real_mu_two_blocks
@@ -39,7 +40,7 @@ def test_inverse_iteration_tracks_the_eigenpair_of_lapack(track):
     if track == "numpy":
         tracker = _inverse_iteration
     else:
-        tracker = pytest.importorskip("maglev_cli.mu.compiled_tracking").inverse_iteration_rows
+        tracker = track_rows
     rng = np.random.default_rng(11)
     R, n = 200, 5
     A0 = _crandn(rng, R, n, n)
@@ -63,7 +64,7 @@ def test_compiled_tracking_stops_only_the_row_whose_shift_is_singular():
     # off the eigenvalue by 1e-13 and the solve stays finite, so the row converges; a zero
     # matrix makes every shift singular (scale 0): that row alone ends unconverged, with
     # its start kept, and the other rows are not affected.
-    kernel = pytest.importorskip("maglev_cli.mu.compiled_tracking").inverse_iteration_rows
+    kernel = track_rows
     A = np.zeros((3, 3, 3), complex)
     A[0] = np.diag([1.0, 2.0, 3.0])
     A[2] = np.diag([1.0, 2.0, 3.0]) + 0.1j

@@ -7,14 +7,14 @@ carry a handful of rows, and a call costs far more than its rows: on the ball's 
 about 150 us per call of the mixed objective (and as much again in the descent's own
 bookkeeping) against 6 us per row (issue 17).  On a D-K grid of 160 frequencies three
 quarters of the mixed bound's time was such overhead.  This module runs the *same*
-descent row by row in compiled code: :func:`descend_row` is :func:`bfgs_stages` for
+descent row by row in compiled code: :func:`_descend_row` is :func:`bfgs_stages` for
 one row (the same directions, Armijo backtracking, BFGS update with the first-pair
 scaling, stopping tests and best-exact-value bookkeeping) on one of two objectives:
 
-- :func:`mixed_objective`: :func:`maglev_cli.mu.upper._mixed_objective` with the
+- :func:`_mixed_objective`: :func:`maglev_cli.mu.upper._mixed_objective` with the
   ``asinh`` parametrization of G of :func:`maglev_cli.mu.upper._mixed_descent`
   (Fan, Tits and Doyle 1991 for the bound, the gradient as derived there);
-- :func:`complex_objective`: :func:`maglev_cli.mu.upper._complex_objective`, the
+- :func:`_complex_objective`: :func:`maglev_cli.mu.upper._complex_objective`, the
   smoothed ``log sigma_max^2`` of ``D M D^-1`` (Doyle 1982).
 
 The formulas are the numpy ones; the results agree with the numpy descent to
@@ -25,30 +25,61 @@ where the non-convex mixed descent takes another path, a few frequencies end up 
 Why our own code: the descent is ours (:mod:`maglev_cli.mu.descent`); numba (a
 well-kept JIT compiler for numpy code) compiles it, with its machine code cached
 beside this module after the first use (``cache=True``; about 20 s once per
-installation, then about a second per process to import numba and load it).  This
-module (and numba) is imported on first use only, by :mod:`maglev_cli.mu.upper`:
-``maglev`` itself starts without it.
+installation, then about a second per process to import numba and load it).  numba
+is imported, and the kernels compiled, on the first use (:func:`_compile`, called by
+:class:`CompiledDescent`): ``maglev`` starts without it, and a process whose structures
+are complex only never loads it.
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from maglev_cli.mu.common import ASINH_G_MAX, TEMPERATURES, Layout
 
 
 def supported(lay: Layout) -> bool:
-    """Whether the compiled descent handles this structure: no repeated scalar blocks."""
+    """Whether the compiled descent handles this structure.
+
+    Parameters
+    ----------
+    lay : Layout
+        The block structure's layout.
+
+    Returns
+    -------
+    bool
+        True without repeated scalar blocks (whose full D and G the numpy descent handles).
+    """
     return not lay.rep
 
 
-# error_model="numpy": a division by zero gives inf or nan (then caught by the finiteness tests) as in
-# the numpy code, instead of raising ZeroDivisionError
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+# The kernels below are plain functions until the first use compiles them (_compile): numba
+# is imported then, not with maglev.  Callees come first: a kernel's calls resolve to the
+# compiled globals.
+_KERNELS = ("_finite_matrix", "_no_value", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
+            "_descend_rows", "_objective_rows")
+_compiled = False
 
 
-@_jit
+def _compile():
+    """Replace the kernels by their numba-compiled versions (machine code from numba's cache after the first time).
+
+    ``error_model="numpy"``: a float division by zero gives inf or nan, caught by the
+    finiteness tests, as in the numpy code, instead of raising ZeroDivisionError.
+    """
+    global _compiled
+    if _compiled:
+        return
+    import numba
+
+    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    namespace = globals()
+    for name in _KERNELS:
+        namespace[name] = jit(namespace[name])
+    _compiled = True
+
+
 def _finite_matrix(A):
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
@@ -57,7 +88,6 @@ def _finite_matrix(A):
     return True
 
 
-@_jit
 def _no_value(grad):
     """The objective where the scaled matrix overflowed (numba's decompositions refuse inf and
     nan): +inf, which no line search accepts and no best value keeps, and a zero gradient."""
@@ -65,8 +95,7 @@ def _no_value(grad):
     return np.inf, np.inf
 
 
-@_jit
-def mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad):
+def _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad):
     """Smoothed lambda_max of the mixed-bound matrix at p = [x, asinh g]; its gradient in ``grad``.
 
     Returns (smoothed value, exact lambda_max).  As upper._mixed_objective on one row:
@@ -122,8 +151,7 @@ def mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad):
     return f, top
 
 
-@_jit
-def complex_objective(M, zb, wb, nb, p, t, grad):
+def _complex_objective(M, zb, wb, nb, p, t, grad):
     """Smoothed log sigma_max^2 of D M D^-1 at p = log d; its gradient in ``grad``.
 
     Returns (smoothed value, exact log sigma_max^2).  As upper._complex_objective on one
@@ -167,23 +195,21 @@ MIXED = 0
 COMPLEX = 1
 
 
-@_jit
-def objective(kind, M, zb, wb, sw, sz, sb, nb, p, t, grad):
+def _objective(kind, M, zb, wb, sw, sz, sb, nb, p, t, grad):
     """The objective ``kind`` (MIXED or COMPLEX) at p: (smoothed value, exact value), gradient in ``grad``."""
     if kind == COMPLEX:
-        return complex_objective(M, zb, wb, nb, p, t, grad)
-    return mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad)
+        return _complex_objective(M, zb, wb, nb, p, t, grad)
+    return _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad)
 
 
-@_jit
-def descend_row(kind, M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max, temps, stop_below, n_backtracks):
+def _descend_row(kind, M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max, temps, stop_below, n_backtracks):
     """descent.bfgs_stages on one row: (best point, best exact value)."""
     m = p0.size
     k = fr.size
     p = p0.copy()
     g = np.empty(m)
     gt = np.empty(m)
-    f, ex = objective(kind, M, zb, wb, sw, sz, sb, nb, p, temps[0], g)
+    f, ex = _objective(kind, M, zb, wb, sw, sz, sb, nb, p, temps[0], g)
     best_p = p.copy()
     best = ex
     if k == 0:
@@ -196,7 +222,7 @@ def descend_row(kind, M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max
     for stage in range(temps.size):
         t = temps[stage]
         if stage:
-            f, ex = objective(kind, M, zb, wb, sw, sz, sb, nb, p, t, g)
+            f, ex = _objective(kind, M, zb, wb, sw, sz, sb, nb, p, t, g)
             if ex < best:
                 best = ex
                 best_p[:] = p
@@ -235,7 +261,7 @@ def descend_row(kind, M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max
                 trial[:] = p
                 for a in range(k):
                     trial[fr[a]] += alpha * d[a]
-                ft, et = objective(kind, M, zb, wb, sw, sz, sb, nb, trial, t, gt)
+                ft, et = _objective(kind, M, zb, wb, sw, sz, sb, nb, trial, t, gt)
                 if et < best:
                     best = et
                     best_p[:] = trial
@@ -283,28 +309,26 @@ def descend_row(kind, M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_max
     return best_p, best
 
 
-@_jit
-def descend_rows(kind, Mn, rows, zb, wb, sw, sz, sb, nb, P0, fr, tol, max_iter, step_max, temps, stop_below,
+def _descend_rows(kind, Mn, rows, zb, wb, sw, sz, sb, nb, P0, fr, tol, max_iter, step_max, temps, stop_below,
                  n_backtracks):
-    """:func:`descend_row` on the rows ``rows`` of ``Mn``: (best points, best exact values)."""
+    """:func:`_descend_row` on the rows ``rows`` of ``Mn``: (best points, best exact values)."""
     A = rows.size
     out = np.empty_like(P0)
     best = np.empty(A)
     for r in range(A):
-        out[r], best[r] = descend_row(kind, Mn[rows[r]], zb, wb, sw, sz, sb, nb, P0[r], fr, tol, max_iter, step_max,
+        out[r], best[r] = _descend_row(kind, Mn[rows[r]], zb, wb, sw, sz, sb, nb, P0[r], fr, tol, max_iter, step_max,
                                       temps, stop_below[r], n_backtracks)
     return out, best
 
 
-@_jit
-def objective_rows(kind, Mn, rows, zb, wb, sw, sz, sb, nb, P, t):
-    """:func:`objective` on the rows ``rows`` of ``Mn`` at the points ``P``: (smoothed, gradient, exact)."""
+def _objective_rows(kind, Mn, rows, zb, wb, sw, sz, sb, nb, P, t):
+    """:func:`_objective` on the rows ``rows`` of ``Mn`` at the points ``P``: (smoothed, gradient, exact)."""
     A = rows.size
     f = np.empty(A)
     ex = np.empty(A)
     grad = np.empty((A, P.shape[1]))
     for r in range(A):
-        f[r], ex[r] = objective(kind, Mn[rows[r]], zb, wb, sw, sz, sb, nb, P[r], t, grad[r])
+        f[r], ex[r] = _objective(kind, Mn[rows[r]], zb, wb, sw, sz, sb, nb, P[r], t, grad[r])
     return f, grad, ex
 
 
@@ -347,14 +371,30 @@ class CompiledDescent:
         self.sb = np.argmax(lay.Es[real], axis=1).astype(np.int64) if real.any() else np.zeros(0, np.int64)
         self.nb = lay.nb
         self.n_backtracks = int(n_backtracks)
+        _compile()
 
     def _layout(self):
         return self.zb, self.wb, self.sw, self.sz, self.sb, self.nb
 
     def objective(self, idx, p, t):
-        """``fun(idx, p, t) -> (f_smooth, grad, exact)`` on the rows ``idx``."""
+        """The objective on some rows, as the numpy ``fun(idx, p, t)`` it replaces.
+
+        Parameters
+        ----------
+        idx : ndarray of int, shape (a,)
+            Rows of ``M``.
+        p : ndarray, shape (a, m)
+            Points, one per row.
+        t : float
+            Smoothing temperature.
+
+        Returns
+        -------
+        f_smooth, grad, exact : ndarray
+            Smoothed value (a,), its gradient (a, m) and the exact value (a,).
+        """
         idx = np.ascontiguousarray(idx, dtype=np.int64)
-        return objective_rows(self.kind, self.M, idx, *self._layout(), np.ascontiguousarray(p, dtype=float), float(t))
+        return _objective_rows(self.kind, self.M, idx, *self._layout(), np.ascontiguousarray(p, dtype=float), float(t))
 
     def __call__(self, fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURES, stop_below=-np.inf,
                  rows=None):
@@ -362,7 +402,7 @@ class CompiledDescent:
         A = p0.shape[0]
         rows = np.arange(A) if rows is None else rows
         stop = np.ascontiguousarray(np.broadcast_to(np.asarray(stop_below, dtype=float), (A,)))
-        return descend_rows(self.kind, self.M, np.ascontiguousarray(rows, dtype=np.int64), *self._layout(),
+        return _descend_rows(self.kind, self.M, np.ascontiguousarray(rows, dtype=np.int64), *self._layout(),
                             np.ascontiguousarray(p0, dtype=float), np.flatnonzero(free).astype(np.int64), float(tol),
                             int(max_iter), float(step_max), np.asarray(temperatures, dtype=float), stop,
                             self.n_backtracks)

@@ -5,7 +5,7 @@ one step of the lower-bound search to the next, on all candidate rows at once.  
 search makes many such calls on ever fewer rows (Newton steps on ``Im lambda = 0``,
 then the ascent), so a batched call costs far more than its rows: on a D-K grid of
 160 frequencies of the ball's loop, 114 calls per bound took half of the real-block
-certificate's time (issue 17).  :func:`inverse_iteration_rows` is the same iteration
+certificate's time (issue 17).  :func:`_inverse_iteration_rows` is the same iteration
 (Parlett 1974, Math. Comp. 28: shift at the two-sided Rayleigh quotient,
 ``x <- (A - sigma I)^-1 x``, ``y <- (A - sigma I)^-H y``, the same convergence test
 on both residuals) row by row in compiled code, with its own LU factorization with
@@ -19,15 +19,59 @@ imported on first use only).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
-# error_model="numpy": a division by zero gives inf or nan (then caught by the finiteness tests) as in
-# the numpy code, instead of raising ZeroDivisionError
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+# Plain functions until the first call of track_rows compiles them (as in compiled_descent).
+_KERNELS = ("_lu_solve_both", "_norm", "_finite", "_track_row", "_inverse_iteration_rows")
+_compiled = False
 
 
-@_jit
+def _compile():
+    """Replace the kernels by their numba-compiled versions (see compiled_descent._compile)."""
+    global _compiled
+    if _compiled:
+        return
+    import numba
+
+    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    namespace = globals()
+    for name in _KERNELS:
+        namespace[name] = jit(namespace[name])
+    _compiled = True
+
+
+def track_rows(A, lam0, x0, y0, iters, rtol):
+    """Two-sided inverse iteration on every matrix of a stack, compiled per matrix.
+
+    Parameters
+    ----------
+    A : ndarray, complex, shape (R, n, n)
+        The matrices.
+    lam0 : ndarray, complex, shape (R,)
+        Eigenvalues of nearby matrices to start from.
+    x0, y0 : ndarray, complex, shape (R, n)
+        Their right and left eigenvectors.
+    iters : int
+        Steps per matrix.
+    rtol : float
+        Relative residual (of ``||A||_F``) of both vectors at which a row has converged.
+
+    Returns
+    -------
+    lam : ndarray, complex, shape (R,)
+        The tracked eigenvalues.
+    x, y : ndarray, complex, shape (R, n)
+        Right and left eigenvectors, ``|x| = 1``, ``y^H x = 1``.
+    ok : ndarray of bool, shape (R,)
+        Where the iteration converged.
+    """
+    _compile()
+    return _inverse_iteration_rows(np.ascontiguousarray(A, dtype=np.complex128),
+                                  np.ascontiguousarray(lam0, dtype=np.complex128),
+                                  np.ascontiguousarray(x0, dtype=np.complex128),
+                                  np.ascontiguousarray(y0, dtype=np.complex128), int(iters), float(rtol))
+
+
 def _lu_solve_both(A, sig, x, y):
     """``(A - sig I)^-1 x`` and ``(A - sig I)^-H y`` by one LU factorization with partial pivoting.
 
@@ -85,7 +129,6 @@ def _lu_solve_both(A, sig, x, y):
     return u, v, True
 
 
-@_jit
 def _norm(v):
     acc = 0.0
     for i in range(v.size):
@@ -93,12 +136,10 @@ def _norm(v):
     return np.sqrt(acc)
 
 
-@_jit
 def _finite(z):
     return np.isfinite(z.real) and np.isfinite(z.imag)
 
 
-@_jit
 def _track_row(A, lam0, x0, y0, iters, rtol):
     """real._inverse_iteration on one matrix: (lambda, x, y, converged).
 
@@ -176,8 +217,7 @@ def _track_row(A, lam0, x0, y0, iters, rtol):
     return lam, x, y, False
 
 
-@_jit
-def inverse_iteration_rows(A, lam0, x0, y0, iters, rtol):
+def _inverse_iteration_rows(A, lam0, x0, y0, iters, rtol):
     """:func:`_track_row` on every matrix of ``A`` (R, n, n): (lambda (R,), x, y (R, n), converged (R,))."""
     R, n, _ = A.shape
     lam = np.empty(R, dtype=np.complex128)

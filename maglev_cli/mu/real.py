@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from maglev_cli.mu.common import struct_norm
+from maglev_cli.mu.compiled_tracking import track_rows
 
 _N_ASCENT_PER_FREQ = 1
 _ASCENT_NEWTON = 4
@@ -117,12 +118,7 @@ def _track(A, lam0, x0, y0, iters=4, rtol=1e-12):
     """:func:`_inverse_iteration`, compiled per row where ``_COMPILED`` (mu/compiled_tracking.py)."""
     if not _COMPILED:
         return _inverse_iteration(A, lam0, x0, y0, iters=iters, rtol=rtol)
-    from maglev_cli.mu.compiled_tracking import inverse_iteration_rows  # loads numba: on first use
-
-    return inverse_iteration_rows(np.ascontiguousarray(A, dtype=np.complex128),
-                                  np.ascontiguousarray(lam0, dtype=np.complex128),
-                                  np.ascontiguousarray(x0, dtype=np.complex128),
-                                  np.ascontiguousarray(y0, dtype=np.complex128), int(iters), float(rtol))
+    return track_rows(A, lam0, x0, y0, iters, rtol)
 
 
 def _inverse_iteration(A, lam0, x0, y0, iters=4, rtol=1e-12):

@@ -26,6 +26,7 @@ from functools import partial
 
 import numpy as np
 
+from maglev_cli.mu import compiled_descent
 from maglev_cli.mu.common import ASINH_G_MAX, LOG_D_MAX, TEMPERATURES, Layout, many_blocks, scale
 from maglev_cli.mu.descent import _BACKTRACKS, bfgs_stages, newton_stages, warm_started_descent
 from maglev_cli.mu.shapes import (gshape_gradient, gshape_parts, mean_gshape, mean_log_diag, n_gshape, n_shape,
@@ -97,10 +98,8 @@ _merging_bfgs = partial(bfgs_stages, merge_rows=_MERGE_ROWS)
 def _compiled(M, lay, kind):
     """The descent of the complex or mixed bound compiled per row (mu/compiled_descent.py).
 
-    Imported here, on first use: it loads numba (about a second per process).
+    The first one in a process imports numba and loads the compiled code (about a second).
     """
-    from maglev_cli.mu import compiled_descent
-
     code = compiled_descent.COMPLEX if kind == "complex" else compiled_descent.MIXED
     return compiled_descent.CompiledDescent(M, lay, code, _BACKTRACKS)
 
