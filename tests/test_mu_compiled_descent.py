@@ -141,3 +141,14 @@ def test_an_overflowing_point_gets_an_infinite_value_not_an_exception():
         f, grad, ex = compiled_descent.CompiledDescent(M, lay, kind, 6).objective(np.arange(2), q, 1e-3)
         assert np.isfinite(f[0]) and np.isfinite(ex[0])
         assert f[1] == np.inf and ex[1] == np.inf and np.all(grad[1] == 0)
+
+
+def test_compile_kernels_runs_a_mixed_problem_through_the_compiled_path(monkeypatch):
+    # make setup calls it so that the one-time numba compilation happens at set-up
+    from maglev_cli.mu.bounds import compile_kernels
+
+    made = []
+    real = compiled_descent.CompiledDescent
+    monkeypatch.setattr(compiled_descent, "CompiledDescent", lambda *a: made.append(a[2]) or real(*a))
+    assert compile_kernels() > 0
+    assert compiled_descent.COMPLEX in made and compiled_descent.MIXED in made

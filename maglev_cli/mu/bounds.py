@@ -44,12 +44,13 @@ inside a D-K loop, and give no certified worst-case perturbation.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from maglev_cli.errors import AnalysisError
-from maglev_cli.uncertainty import BlockStructure
+from maglev_cli.uncertainty import Block, BlockStructure
 from maglev_cli.mu.common import Layout, many_blocks
 from maglev_cli.mu.complex_descent import many_block_upper
 from maglev_cli.mu.lower import initial_lower, refine_lower
@@ -233,6 +234,28 @@ def mu_bounds(
         omega=om,
         mixed_improved=improved,
     )
+
+
+def compile_kernels() -> float:
+    """Compile the numba kernels of the mixed bound now (``make setup`` runs this once).
+
+    The first mixed-mu computation of an installation compiles the descent and tracking
+    kernels (:mod:`maglev_cli.mu.compiled_descent`, :mod:`maglev_cli.mu.compiled_tracking`;
+    about 25 s on the 2-core machine), and numba caches the machine code beside the
+    modules; later processes load it.  This runs one small mixed problem (a real and a
+    complex scalar block on 40 frequencies) so that the pause happens at set-up, not in
+    a user's first design.
+
+    Returns
+    -------
+    float
+        Wall seconds taken (a fraction of a second when the cache was already there).
+    """
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(0)
+    M = rng.standard_normal((2, 2, 40)) + 1j * rng.standard_normal((2, 2, 40))
+    mu_bounds(M, BlockStructure.of([Block("q", "real_scalar"), Block("c", "complex_scalar")]))
+    return time.perf_counter() - t0
 
 
 def _check_input(M_omega, structure: BlockStructure, omega) -> np.ndarray:
