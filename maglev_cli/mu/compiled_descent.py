@@ -26,7 +26,7 @@ Why our own code: the descent is ours (:mod:`maglev_cli.mu.descent`); numba (a
 well-kept JIT compiler for numpy code) compiles it, with its machine code cached
 beside this module after the first use (``cache=True``; about 20 s once per
 installation, then about a second per process to import numba and load it).  numba
-is imported, and the kernels compiled, on the first use (:func:`_compile`, called by
+is imported, and the kernels compiled, on the first use (:func:`jit_in_place`, called by
 :class:`CompiledDescent`): ``maglev`` starts without it, and a process whose structures
 are complex only never loads it.
 """
@@ -54,30 +54,36 @@ def supported(lay: Layout) -> bool:
     return not lay.rep
 
 
-# The kernels below are plain functions until the first use compiles them (_compile): numba
+# The kernels below are plain functions until the first use compiles them (jit_in_place): numba
 # is imported then, not with maglev.  Callees come first: a kernel's calls resolve to the
 # compiled globals.
 _KERNELS = ("_finite_matrix", "_no_value", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
             "_descend_rows", "_objective_rows")
-_compiled = False
+def jit_in_place(namespace: dict, names) -> None:
+    """Replace the functions ``names`` of a module's ``namespace`` by numba-compiled versions (once).
 
+    numba is imported here, so that only a process that runs a compiled kernel loads it.
+    ``cache=True``: the machine code is written beside the module the first time and
+    loaded afterwards.  ``error_model="numpy"``: a float division by zero gives inf or
+    nan, caught by the kernels' finiteness tests as in the numpy code, instead of
+    raising ZeroDivisionError.  Callees must come before their callers in ``names``: a
+    kernel's calls resolve to the compiled globals when it is compiled.
 
-def _compile():
-    """Replace the kernels by their numba-compiled versions (machine code from numba's cache after the first time).
-
-    ``error_model="numpy"``: a float division by zero gives inf or nan, caught by the
-    finiteness tests, as in the numpy code, instead of raising ZeroDivisionError.
+    Parameters
+    ----------
+    namespace : dict
+        The module's ``globals()``.
+    names : sequence of str
+        The kernels, callees first.
     """
-    global _compiled
-    if _compiled:
+    if all(hasattr(namespace[name], "py_func") for name in names):  # compiled already
         return
     import numba
 
     jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-    namespace = globals()
-    for name in _KERNELS:
-        namespace[name] = jit(namespace[name])
-    _compiled = True
+    for name in names:
+        if not hasattr(namespace[name], "py_func"):
+            namespace[name] = jit(namespace[name])
 
 
 def _finite_matrix(A):
@@ -371,7 +377,7 @@ class CompiledDescent:
         self.sb = np.argmax(lay.Es[real], axis=1).astype(np.int64) if real.any() else np.zeros(0, np.int64)
         self.nb = lay.nb
         self.n_backtracks = int(n_backtracks)
-        _compile()
+        jit_in_place(globals(), _KERNELS)
 
     def _layout(self):
         return self.zb, self.wb, self.sw, self.sz, self.sb, self.nb

@@ -21,25 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from maglev_cli.mu.compiled_descent import jit_in_place
+
 # Plain functions until the first call of track_rows compiles them (as in compiled_descent).
 _KERNELS = ("_lu_solve_both", "_norm", "_finite", "_track_row", "_inverse_iteration_rows")
-_compiled = False
-
-
-def _compile():
-    """Replace the kernels by their numba-compiled versions (see compiled_descent._compile)."""
-    global _compiled
-    if _compiled:
-        return
-    import numba
-
-    jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-    namespace = globals()
-    for name in _KERNELS:
-        namespace[name] = jit(namespace[name])
-    _compiled = True
-
-
 def track_rows(A, lam0, x0, y0, iters, rtol):
     """Two-sided inverse iteration on every matrix of a stack, compiled per matrix.
 
@@ -65,7 +50,7 @@ def track_rows(A, lam0, x0, y0, iters, rtol):
     ok : ndarray of bool, shape (R,)
         Where the iteration converged.
     """
-    _compile()
+    jit_in_place(globals(), _KERNELS)
     return _inverse_iteration_rows(np.ascontiguousarray(A, dtype=np.complex128),
                                   np.ascontiguousarray(lam0, dtype=np.complex128),
                                   np.ascontiguousarray(x0, dtype=np.complex128),
