@@ -61,9 +61,10 @@ _MIXED_TEMPS = TEMPERATURES
 # (ball loop, 1000 frequencies: 117x against 82x one SVD, bench/mu_mixed.py --newton).
 _USE_NEWTON = False
 # The quasi-Newton descents of the complex and the mixed bound compiled per row
-# (mu/compiled_descent.py, numba) for structures with real blocks, at most 8 blocks and
-# no repeated scalar blocks (the ball's and amb_axis's): there the mixed bound's batched
-# descent was three quarters call overhead.  Complex-only structures (the beam's, the
+# (mu/compiled_descent.py, numba) for structures with real blocks and no repeated
+# scalar blocks (the ball's and amb_axis's; the complex one below common.MANY_BLOCKS
+# blocks, above which its own large-structure descent runs): there the mixed bound's
+# batched descent was three quarters call overhead.  Complex-only structures (the beam's, the
 # stage's) keep the batched descent: their bounds cost little, and importing numba and
 # loading the compiled code would add about a second to each process (the beam's
 # design 9.8 -> 10.7 s when they were compiled too).  False: numpy for every structure.
