@@ -1,4 +1,4 @@
-"""The mu upper bounds' quasi-Newton descents compiled per frequency (numba), for structures without repeated scalar blocks.
+"""The mu upper bounds' quasi-Newton descents compiled per frequency (numba), without repeated scalar blocks.
 
 :func:`maglev_cli.mu.descent.bfgs_stages` runs the descents of the complex D bound and
 of the mixed (D,G) bound on all frequencies at once, one batched numpy call per step.
@@ -59,6 +59,8 @@ def supported(lay: Layout) -> bool:
 # compiled globals.
 _KERNELS = ("_finite_matrix", "_no_value", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
             "_descend_rows", "_objective_rows")
+
+
 def jit_in_place(namespace: dict, names) -> None:
     """Replace the functions ``names`` of a module's ``namespace`` by numba-compiled versions (once).
 

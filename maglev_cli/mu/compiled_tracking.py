@@ -25,6 +25,8 @@ from maglev_cli.mu.compiled_descent import jit_in_place
 
 # Plain functions until the first call of track_rows compiles them (as in compiled_descent).
 _KERNELS = ("_lu_solve_both", "_norm", "_finite", "_track_row", "_inverse_iteration_rows")
+
+
 def track_rows(A, lam0, x0, y0, iters, rtol):
     """Two-sided inverse iteration on every matrix of a stack, compiled per matrix.
 
