@@ -86,28 +86,6 @@ def random_stable_response(omega: np.ndarray, n_io: int = 5, seed: int = SEED) -
     return np.moveaxis(H, 0, -1)
 
 
-def svd_reference(M: np.ndarray, repeats: int = 20) -> tuple[float, float]:
-    """Best process CPU time of one batched SVD of the stack ``M`` (n, n, F) over frequency.
-
-    Returns ``(singular values only, with the singular vectors)`` in seconds: the unit
-    of issue 17's "within 50x of one SVD per frequency".
-    """
-    stack = np.ascontiguousarray(np.moveaxis(M, -1, 0))
-    out = []
-    for kw in ({"compute_uv": False}, {"full_matrices": False}):
-        best = np.inf
-        for _ in range(repeats):
-            t0 = time.process_time()
-            np.linalg.svd(stack, **kw)
-            best = min(best, time.process_time() - t0)
-        out.append(best)
-    return out[0], out[1]
-
-
-# the numpy.linalg routines counted by lapack_floor
-_DECOMPOSITIONS = ("svd", "eigh", "eigvalsh", "eig", "eigvals", "inv", "solve")
-
-
 def _best_cpu(f, repeats: int = 20) -> float:
     """Best process CPU time of ``repeats`` calls of ``f()``."""
     best = np.inf
@@ -116,6 +94,21 @@ def _best_cpu(f, repeats: int = 20) -> float:
         f()
         best = min(best, time.process_time() - t0)
     return best
+
+
+def svd_reference(M: np.ndarray, repeats: int = 20) -> tuple[float, float]:
+    """Best process CPU time of one batched SVD of the stack ``M`` (n, n, F) over frequency.
+
+    Returns ``(singular values only, with the singular vectors)`` in seconds: the unit
+    of issue 17's "within 50x of one SVD per frequency".
+    """
+    stack = np.ascontiguousarray(np.moveaxis(M, -1, 0))
+    return (_best_cpu(lambda: np.linalg.svd(stack, compute_uv=False), repeats),
+            _best_cpu(lambda: np.linalg.svd(stack, full_matrices=False), repeats))
+
+
+# the numpy.linalg routines counted by lapack_floor
+_DECOMPOSITIONS = ("svd", "eigh", "eigvalsh", "eig", "eigvals", "inv", "solve")
 
 
 def lapack_floor(M: np.ndarray, st, omega: np.ndarray) -> list[tuple[str, tuple, float, float]]:

@@ -5,8 +5,8 @@ of the mixed (D,G) bound on all frequencies at once, one batched numpy call per 
 Its rows converge at different speeds, so the last steps of every temperature stage
 carry a handful of rows, and a call costs far more than its rows: on the ball's loop
 about 150 us per call of the mixed objective (and as much again in the descent's own
-bookkeeping) against 6 us per row (issue 17).  On a D-K grid of 160 frequencies three
-quarters of the mixed bound's time was such overhead.  This module runs the *same*
+bookkeeping) against 6 us per row (issue 17).  On a D-K grid of 160 frequencies the
+mixed descent took 0.239 s batched and takes 0.031 s compiled.  This module runs the *same*
 descent row by row in compiled code: :func:`_descend_row` is :func:`bfgs_stages` for
 one row (the same directions, Armijo backtracking, BFGS update with the first-pair
 scaling, stopping tests and best-exact-value bookkeeping) on one of two objectives:
@@ -24,8 +24,8 @@ where the non-convex mixed descent takes another path, a few frequencies end up 
 
 Why our own code: the descent is ours (:mod:`maglev_cli.mu.descent`); numba (a
 well-kept JIT compiler for numpy code) compiles it, with its machine code cached
-beside this module after the first use (``cache=True``; about 20 s once per
-installation, then about a second per process to import numba and load it).  numba
+beside this module after the first use (``cache=True``; about 25 s once per
+installation, then about 0.5 s per process to import numba and load it).  numba
 is imported, and the kernels compiled, on the first use (:func:`jit_in_place`, called by
 :class:`CompiledDescent`): ``maglev`` starts without it, and a process whose structures
 are complex only never loads it.
@@ -226,6 +226,8 @@ def _descend_row(kind, M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_ma
     fresh = True
     d = np.empty(k)
     gi = np.empty(k)
+    s = np.empty(k)
+    y = np.empty(k)
     trial = np.empty(m)
     for stage in range(temps.size):
         t = temps[stage]
@@ -279,8 +281,6 @@ def _descend_row(kind, M, zb, wb, sw, sz, sb, nb, p0, fr, tol, max_iter, step_ma
                 alpha *= 0.2
             if not accepted:  # no decrease: at the minimum to working precision
                 break
-            s = np.empty(k)
-            y = np.empty(k)
             for a in range(k):
                 s[a] = trial[fr[a]] - p[fr[a]]
                 y[a] = gt[fr[a]] - g[fr[a]]

@@ -64,7 +64,8 @@ _USE_NEWTON = False
 # (mu/compiled_descent.py, numba) for structures with real blocks and no repeated
 # scalar blocks (the ball's and amb_axis's; the complex one below common.MANY_BLOCKS
 # blocks, above which its own large-structure descent runs): there the mixed bound's
-# batched descent was three quarters call overhead.  Complex-only structures (the beam's, the
+# batched descent was mostly call overhead (ball loop, 160 frequencies: the mixed descent
+# 0.239 s batched, 0.031 s compiled).  Complex-only structures (the beam's, the
 # stage's) keep the batched descent: their bounds cost little, and importing numba and
 # loading the compiled code would add about a second to each process (the beam's
 # design 9.8 -> 10.7 s when they were compiled too).  False: numpy for every structure.
@@ -86,7 +87,8 @@ _NEWTON_TEMPS = TEMPERATURES
 # Line searches of the small structures' descents put their remaining step lengths in
 # one objective call once the rejected rows times those lengths are at most _MERGE_ROWS
 # (descent._merged_backtracks: the same result, fewer calls; the objectives of the small
-# structures cost about 150 us per call and 5-6 us per row).
+# structures' objectives are mostly per-call cost: the mixed one on the ball loop about
+# 150 us per call and 6 us per row; merged, its 735 calls there become 642).
 _MERGE_ROWS = 64
 _MANY_TEMPS = TEMPERATURES[1:4]
 _MANY_ITERS = 30
@@ -99,7 +101,8 @@ _merging_bfgs = partial(bfgs_stages, merge_rows=_MERGE_ROWS)
 def _compiled(M, lay, kind):
     """The descent of the complex or mixed bound compiled per row (mu/compiled_descent.py).
 
-    The first one in a process imports numba and loads the compiled code (about a second).
+    The first one in a process imports numba and loads the compiled code (about 0.5 s:
+    0.68 s for the first bound of a ball case on 160 frequencies, 0.20 s for the second).
     """
     code = compiled_descent.COMPLEX if kind == "complex" else compiled_descent.MIXED
     return compiled_descent.CompiledDescent(M, lay, code, _BACKTRACKS)
@@ -247,7 +250,7 @@ def complex_upper(M, lay, tol, max_iter, stop_below=None):
                                  temperatures=_MANY_TEMPS)
         p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     elif nb > 1 or ns:
-        if _COMPILED and not lay.rep and lay.any_real:
+        if _COMPILED and compiled_descent.supported(lay) and lay.any_real:
             stages = _compiled(M, lay, "complex")
             fun = stages.objective
         else:
@@ -550,7 +553,7 @@ def _mixed_descent(M, lay, x0_eff, s0, upper_c, lower, tol, max_iter):
     # full D, G blocks converge more slowly (G far out): no cap below max_iter there
     iters = max_iter if lay.rep else min(max_iter, _MIXED_ITERS)
     stages = _merging_bfgs
-    if _COMPILED and not _USE_NEWTON and not lay.rep:
+    if _COMPILED and not _USE_NEWTON and compiled_descent.supported(lay):
         stages = _compiled(Mn, lay, "mixed")
         fun = stages.objective
     if lay.rep or not _USE_NEWTON:
