@@ -29,7 +29,16 @@ starts find no better lower bound at the six widest gaps (3 to 4.4 %); at 64 blo
 the long descent lowers the upper bound by 2.5e-4 and 1.6e-4 (relative) and 30 starts
 find nothing above the lower bound at the two widest gaps (6.1, 5.7 %): the gap there is
 that of the D-scaled bound itself (its top singular value is double at the optimum),
-no better descent or power iteration closes it.
+no better descent or power iteration closes it.  ``--diagnose`` also prints
+:func:`tightness` at those frequencies: the multiplicity of ``sigma_max`` at the bound's
+D and the eigenvalues of the optimality multiplier W, which must be rank one for the
+D-scaled bound to equal mu.  Measured (``--blocks 4 16 64 --diagnose 2``): ``sigma_max``
+is double at all six frequencies and W has rank two (eigenvalues 0.06/0.94 and
+0.06/0.94 at 4 blocks, 0.31/0.69 and 0.30/0.70 at 16, 0.43/0.57 and 0.38/0.62 at 64):
+there mu is strictly below the D-scaled bound.  At 4 blocks mu itself can be computed
+by brute force (the maximum of ``rho(M Q)`` over three phases on a 72^3 grid, polished):
+it equals maglev's lower bound to 1e-9 at both frequencies, so the whole gap (0.57 and
+0.49 %) is the D-scaled bound's.
 
 Timings on this shared 2-core machine vary with the load of other processes:
 compare the numbers of one run.
@@ -118,6 +127,63 @@ def _rho_ascent(A: np.ndarray, starts: int, seed: int = 0) -> float:
     return best
 
 
+def tightness(A: np.ndarray, rtol: float = 1e-3) -> tuple[int, np.ndarray, float]:
+    """Whether the D-scaled bound ``sigma_max(A)`` can equal mu, A = D M D^-1 at the bound's D (scalar blocks).
+
+    For complex scalar blocks mu(A) = sigma_max(A) exactly when some unit v in the top
+    right singular subspace has ``|(A v)_i| = sigma_max |v_i|`` for every i (then
+    ``Q = diag((A v)_i / (sigma v_i))^-1`` gives ``rho(Q A) = sigma_max``; Doyle 1982,
+    Packard and Doyle 1993, sec. 6).  With the r top singular pairs ``U_r, V_r`` and
+    ``Phi_i = U_r[i]^H U_r[i] - V_r[i]^H V_r[i]`` (r x r) that is a rank-one
+    ``W = c c^H`` with ``tr W = 1`` and ``tr(W Phi_i) = 0`` for all i.  At the optimal D
+    such a W exists of some rank (the optimality condition); this returns the
+    least-squares one (unique when the ``Phi_i`` span the Hermitian r x r matrices): r = 1,
+    or eigenvalues of W near (0, ..., 0, 1), allow equality; W of rank above one (its
+    second largest eigenvalue away from 0) means the bound at this D is above mu, and, D being
+    optimal to the residual returned, that the D-scaled bound itself is not tight.
+
+    Parameters
+    ----------
+    A : ndarray, complex, shape (n, n)
+        The D-scaled matrix at the bound's D.
+    rtol : float
+        Singular values within this relative distance of the largest count as multiple.
+
+    Returns
+    -------
+    r : int
+        Multiplicity of sigma_max.
+    w_eig : ndarray, shape (r,)
+        Eigenvalues of W (ascending).
+    residual : float
+        ``max_i |tr(W Phi_i)|`` (0 at an exactly optimal D).
+    """
+    U, s, Vh = np.linalg.svd(A)
+    r = int(np.sum(s >= (1.0 - rtol) * s[0]))
+    if r == 1:
+        return 1, np.ones(1), 0.0
+    Ur, Vr = U[:, :r], Vh[:r, :].conj().T
+    Phi = np.einsum("ia,ib->iab", Ur.conj(), Ur) - np.einsum("ia,ib->iab", Vr.conj(), Vr)
+    basis = []  # a real basis of the Hermitian r x r matrices
+    for a in range(r):
+        for b in range(a, r):
+            E = np.zeros((r, r), complex)
+            E[a, b] = E[b, a] = 1.0
+            basis.append(E)
+            if a != b:
+                E = np.zeros((r, r), complex)
+                E[a, b], E[b, a] = 1j, -1j
+                basis.append(E)
+    C = np.array([[np.trace(E @ P).real for E in basis] for P in Phi])
+    tr = np.array([np.trace(E).real for E in basis])
+    m = len(basis)
+    # min |C w|^2 subject to tr . w = 1 (KKT system)
+    K = np.block([[C.T @ C, tr[:, None]], [tr[None, :], np.zeros((1, 1))]])
+    w = np.linalg.lstsq(K, np.r_[np.zeros(m), 1.0], rcond=None)[0][:m]
+    W = sum(wi * E for wi, E in zip(w, basis))
+    return r, np.linalg.eigvalsh(W), float(np.abs(C @ w).max())
+
+
 def diagnose(M, st, res, k: int, starts: int) -> list[dict]:
     """At the k widest-gap frequencies: an independent D-scaled bound and a multi-start lower bound."""
     from maglev_cli.mu.common import TEMPERATURES, Layout
@@ -137,16 +203,25 @@ def diagnose(M, st, res, k: int, starts: int) -> list[dict]:
             Mf = np.ascontiguousarray(M[:, :, f][None])
             free = np.ones(lay.nb, bool)
             free[-1] = False
-            _, best = bfgs_stages(lambda idx, q, t: _complex_objective_gram(Mf[idx], lay, q, t), _osborne(Mf, lay),
+            x, best = bfgs_stages(lambda idx, q, t: _complex_objective_gram(Mf[idx], lay, q, t), _osborne(Mf, lay),
                                   free, 1e-10, 1000, 2.0, temperatures=TEMPERATURES + (1e-6,))
             ref, how = float(np.sqrt(np.exp(best[0]))), "long descent"
+            d = np.exp(x[0])
+        if n <= 16:
+            d = res.d_scales[:, f]
+        # tightness of the D-scaled bound at the better of the two D's (scalar blocks: d per row)
+        r, w_eig, resid = tightness(d[:, None] * M[:, :, f] / d[None, :])
         lo = _rho_ascent(M[:, :, f], starts)
         row = {"f": int(f), "upper": float(res.upper[f]), "lower": float(res.lower[f]), "ref_upper": ref,
-               "ref_lower": lo, "how": how}
+               "ref_lower": lo, "how": how, "multiplicity": r, "w_eig": w_eig.tolist(), "w_residual": resid}
         print(f"         f={f:3d} gap {100 * res.gap[f]:5.2f}%: upper {res.upper[f]:.6g}, {how} {ref:.6g} "
               f"({(ref - res.upper[f]) / res.upper[f]:+.1e}); lower {res.lower[f]:.6g}, best of {starts} rho(MQ) "
               f"ascents {lo:.6g} ({(lo - res.lower[f]) / res.lower[f]:+.1e}) [{time.perf_counter() - w0:.0f} s]",
               flush=True)
+        verdict = ("simple: the D-scaled bound equals mu" if r == 1 else
+                   "rank one: equality possible" if w_eig[-2] < 1e-2 else "rank above one: the D-scaled bound exceeds mu")
+        print(f"           sigma_max {r}-fold at that D; tightness multiplier W eigenvalues "
+              f"{np.array2string(w_eig, precision=3)} (residual {resid:.1e}): {verdict}", flush=True)
         rows.append(row)
     return rows
 
