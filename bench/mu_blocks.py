@@ -35,8 +35,8 @@ D and the eigenvalues of the optimality multiplier W, which must be rank one for
 D-scaled bound to equal mu.  Measured (``--blocks 4 16 64 --diagnose 2``): ``sigma_max``
 is double at all six frequencies and W has rank two (eigenvalues 0.06/0.94 and
 0.06/0.94 at 4 blocks, 0.31/0.69 and 0.30/0.70 at 16, 0.43/0.57 and 0.38/0.62 at 64):
-there mu is strictly below the D-scaled bound.  At 4 blocks mu itself can be computed
-by brute force (the maximum of ``rho(M Q)`` over three phases on a 72^3 grid, polished):
+there mu is strictly below the D-scaled bound.  At 4 blocks mu itself is computed
+by brute force (:func:`brute_force_mu`: the maximum of ``rho(M Q)`` over three phases on a 72^3 grid, polished):
 it equals maglev's lower bound to 1e-9 at both frequencies, so the whole gap (0.57 and
 0.49 %) is the D-scaled bound's.
 
@@ -184,6 +184,46 @@ def tightness(A: np.ndarray, rtol: float = 1e-3) -> tuple[int, np.ndarray, float
     return r, np.linalg.eigvalsh(W), float(np.abs(C @ w).max())
 
 
+def brute_force_mu(A: np.ndarray, grid: int = 72, polish: int = 20) -> float:
+    """mu of A for complex scalar blocks by brute force: the maximum of rho(A Q) over diagonal unitary Q.
+
+    mu = max_Q rho(A Q) (Doyle 1982); one phase is free (rho is unchanged by a common
+    phase), so the search is over n - 1 phases on a ``grid``^(n-1) grid, and the
+    ``polish`` best grid points are refined by Nelder-Mead.  For a few blocks only
+    (n <= 4: 373 248 eigenvalue problems at the default grid).
+
+    Parameters
+    ----------
+    A : ndarray, complex, shape (n, n)
+        The matrix, n scalar blocks.
+    grid : int
+        Points per phase.
+    polish : int
+        Grid points refined by a local search.
+
+    Returns
+    -------
+    float
+        The largest ``rho(A Q)`` found.
+    """
+    from scipy.optimize import minimize
+
+    n = A.shape[0]
+    g = np.linspace(0.0, 2 * np.pi, grid, endpoint=False)
+    th = np.stack([m.ravel() for m in np.meshgrid(*([g] * (n - 1)), indexing="ij")] + [np.zeros(grid ** (n - 1))],
+                  axis=1)
+    rho = np.abs(np.linalg.eigvals(A[None] * np.exp(1j * th)[:, None, :])).max(axis=1)
+
+    def neg(t):
+        return -np.abs(np.linalg.eigvals(A * np.exp(1j * np.r_[t, 0.0])[None, :])).max()
+
+    best = float(rho.max())
+    for i in np.argsort(rho)[::-1][:polish]:
+        r = minimize(neg, th[i, :-1], method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 4000})
+        best = max(best, -float(r.fun))
+    return best
+
+
 def diagnose(M, st, res, k: int, starts: int) -> list[dict]:
     """At the k widest-gap frequencies: an independent D-scaled bound and a multi-start lower bound."""
     from maglev_cli.mu.common import TEMPERATURES, Layout
@@ -218,6 +258,11 @@ def diagnose(M, st, res, k: int, starts: int) -> list[dict]:
               f"({(ref - res.upper[f]) / res.upper[f]:+.1e}); lower {res.lower[f]:.6g}, best of {starts} rho(MQ) "
               f"ascents {lo:.6g} ({(lo - res.lower[f]) / res.lower[f]:+.1e}) [{time.perf_counter() - w0:.0f} s]",
               flush=True)
+        if n <= 4:
+            exact = brute_force_mu(M[:, :, f])
+            row["brute_force_mu"] = exact
+            print(f"           brute-force mu {exact:.8g}: lower bound {(res.lower[f] - exact) / exact:+.1e} from it, "
+                  f"the D-scaled bound {(res.upper[f] - exact) / exact:+.1e}", flush=True)
         verdict = ("simple: the D-scaled bound equals mu" if r == 1 else
                    "rank one: equality possible" if w_eig[-2] < 1e-2 else "rank above one: the D-scaled bound exceeds mu")
         print(f"           sigma_max {r}-fold at that D; tightness multiplier W eigenvalues "
