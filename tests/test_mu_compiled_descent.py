@@ -152,3 +152,29 @@ def test_compile_kernels_runs_a_mixed_problem_through_the_compiled_path(monkeypa
     monkeypatch.setattr(compiled_descent, "CompiledDescent", lambda *a: made.append(a[2]) or real(*a))
     assert compile_kernels() > 0
     assert compiled_descent.COMPLEX in made and compiled_descent.MIXED in made
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 8, 12])
+def test_hermitian_eig_matches_lapack(n):
+    # the descents' own eigendecomposition (Householder + implicit QL) against LAPACK's eigh:
+    # eigenvalues to rounding of ||H||, orthonormal eigenvectors with a rounding-level residual,
+    # on random matrices of widely different scales and on exactly degenerate ones
+    compiled_descent.jit_in_place(vars(compiled_descent), compiled_descent._KERNELS)
+    rng = np.random.default_rng(n)
+    cases = []
+    for scale in (1e-150, 1e-3, 1.0, 1e5, 1e150):
+        A = _crandn(rng, n, n)
+        cases.append(scale * (A.conj().T @ A + 0.5j * (A - A.conj().T)))
+    cases += [np.eye(n, dtype=complex), np.zeros((n, n), complex), np.diag(np.repeat([1.0, 2.0], n)[:n]).astype(complex)]
+    B = _crandn(rng, n, 1)
+    cases.append(B @ B.conj().T)  # rank one: n - 1 zero eigenvalues
+    ws = compiled_descent._eig_workspace(n)
+    for H in cases:
+        lam, V = np.empty(n), np.empty((n, n), complex)
+        assert compiled_descent._hermitian_eig(H, lam, V, ws)
+        ref = np.linalg.eigvalsh(H)
+        size = max(np.abs(ref).max(), 1e-300)
+        assert np.all(np.diff(lam) >= 0)
+        np.testing.assert_allclose(lam / size, ref / size, atol=1e-14 * n)
+        np.testing.assert_allclose(V.conj().T @ V, np.eye(n), atol=1e-14 * n)
+        assert np.abs(H @ V - V * lam).max() <= 1e-14 * n * size
