@@ -95,6 +95,8 @@ def jit_in_place(namespace: dict, names) -> None:
 # descents make one per evaluation.  Larger matrices take numba's np.linalg.eigh.
 _EIG_MAX = 32
 _EIG_SWEEPS = 60
+# eigenvectors whose weight in a smoothed maximum is at most this add nothing to its gradient
+_W_MIN = 1e-17
 
 
 def _eig_workspace(n):
@@ -284,56 +286,91 @@ def _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad, ws):
 
     Returns (smoothed value, exact lambda_max).  As upper._mixed_objective on one row:
     M' = D_z M D_w^-1 (d = exp x per block), G (nw x nz) with g_b at the real
-    positions, H = M'^H M' + j (G M' - M'^H G^H).
+    positions, H = M'^H M' + j (G M' - M'^H G^H).  G has one entry per real position
+    (scalar blocks: distinct rows and columns), so G M' and G^H V are row selections;
+    the gradient is summed over the eigenvectors whose weight in the smoothed maximum
+    is above _W_MIN (the others add less than rounding to it).
     """
     nz, nw = M.shape
+    dz = np.empty(nz)
+    dw = np.empty(nw)
+    for i in range(nz):
+        dz[i] = np.exp(p[zb[i]])
+    for j in range(nw):
+        dw[j] = np.exp(-p[wb[j]])
     ms = np.empty((nz, nw), dtype=np.complex128)
     for i in range(nz):
         for j in range(nw):
-            ms[i, j] = M[i, j] * np.exp(p[zb[i]] - p[wb[j]])
-    gam = np.empty(nb)
-    for b in range(nb):
-        gam[b] = min(max(p[nb + b], -ASINH_G_MAX), ASINH_G_MAX)
-    G = np.zeros((nw, nz), dtype=np.complex128)
-    for k in range(sw.size):
-        G[sw[k], sz[k]] = np.sinh(gam[sb[k]])
-    msh = np.conj(ms.T).copy()
-    gm = G @ ms
-    H = msh @ ms + 1j * (gm - np.conj(gm.T))
+            ms[i, j] = M[i, j] * (dz[i] * dw[j])
+    npos = sw.size
+    gv = np.empty(npos)
+    for q in range(npos):
+        gv[q] = np.sinh(min(max(p[nb + sb[q]], -ASINH_G_MAX), ASINH_G_MAX))
+    # H = M'^H M' (lower triangle, mirrored), then + j (G M' - (G M')^H) with (G M')[sw_q, :] = g_q M'[sz_q, :]
+    H = np.empty((nw, nw), dtype=np.complex128)
+    for a in range(nw):
+        for c in range(a + 1):
+            acc = 0.0j
+            for i in range(nz):
+                acc += np.conj(ms[i, a]) * ms[i, c]
+            H[a, c] = acc
+    for q in range(npos):
+        r, z = sw[q], sz[q]
+        for c in range(nw):
+            h = 1j * gv[q] * ms[z, c]  # j (G M')[r, c]; its Hermitian part enters H[r, c] and H[c, r]
+            if c <= r:
+                H[r, c] += h
+            if c >= r:
+                H[c, r] += np.conj(h)
+    for a in range(nw):
+        for c in range(a):
+            H[c, a] = np.conj(H[a, c])
     if not _finite_matrix(H):
         return _no_value(grad)
-    n = H.shape[0]
-    lam = np.empty(n)
-    V = np.empty((n, n), dtype=np.complex128)
+    lam = np.empty(nw)
+    V = np.empty((nw, nw), dtype=np.complex128)
     _eigh(H, lam, V, ws)
-    top = lam[n - 1]
-    wk = np.exp((lam - top) / t)
-    tot = wk.sum()
-    wk /= tot
+    top = lam[nw - 1]
+    wk = np.empty(nw)
+    tot = 0.0
+    for k in range(nw):
+        wk[k] = np.exp((lam[k] - top) / t)
+        tot += wk[k]
     f = top + t * np.log(tot)
-    P = ms @ V
-    S = msh @ P
-    Q = np.conj(G.T) @ V
-    T = msh @ Q
     for b in range(2 * nb):
         grad[b] = 0.0
-    for i in range(nz):
-        acc = 0.0
-        for k in range(n):
-            acc += wk[k] * (abs(P[i, k]) ** 2 - (np.conj(Q[i, k]) * P[i, k]).imag)
-        grad[zb[i]] += 2.0 * acc
-    for j in range(nw):
-        acc = 0.0
-        for k in range(n):
-            acc += wk[k] * (-(np.conj(S[j, k]) * V[j, k]).real + (np.conj(T[j, k]) * V[j, k]).imag)
-        grad[wb[j]] += 2.0 * acc
-    for q in range(sw.size):
-        acc = 0.0
-        for k in range(n):
-            acc += wk[k] * (np.conj(V[sw[q], k]) * P[sz[q], k]).imag
-        grad[nb + sb[q]] += -2.0 * acc
+    P = np.empty(nz, dtype=np.complex128)
+    S = np.empty(nw, dtype=np.complex128)
+    Q = np.zeros(nz, dtype=np.complex128)
+    T = np.empty(nw, dtype=np.complex128)
+    for k in range(nw):
+        wgt = wk[k] / tot
+        if wgt <= _W_MIN:
+            continue
+        for i in range(nz):  # P = M' v
+            acc = 0.0j
+            for j in range(nw):
+                acc += ms[i, j] * V[j, k]
+            P[i] = acc
+        for q in range(npos):  # Q = G^H v
+            Q[sz[q]] = gv[q] * V[sw[q], k]
+        for j in range(nw):  # S = M'^H P, T = M'^H Q
+            acc = 0.0j
+            acc2 = 0.0j
+            for i in range(nz):
+                acc += np.conj(ms[i, j]) * P[i]
+            for q in range(npos):
+                acc2 += np.conj(ms[sz[q], j]) * Q[sz[q]]
+            S[j] = acc
+            T[j] = acc2
+        for i in range(nz):
+            grad[zb[i]] += 2.0 * wgt * (P[i].real ** 2 + P[i].imag ** 2 - (np.conj(Q[i]) * P[i]).imag)
+        for j in range(nw):
+            grad[wb[j]] += 2.0 * wgt * (-(np.conj(S[j]) * V[j, k]).real + (np.conj(T[j]) * V[j, k]).imag)
+        for q in range(npos):
+            grad[nb + sb[q]] -= 2.0 * wgt * (np.conj(V[sw[q], k]) * P[sz[q]]).imag
     for b in range(nb):  # chain rule of g = sinh(gamma)
-        grad[nb + b] *= np.cosh(gam[b])
+        grad[nb + b] *= np.cosh(min(max(p[nb + b], -ASINH_G_MAX), ASINH_G_MAX))
     return f, top
 
 
@@ -371,7 +408,7 @@ def _complex_objective(M, zb, wb, nb, p, t, grad, ws):
     u = np.empty(nz, dtype=np.complex128)
     for k in range(nw):
         wgt = wk[k] / tot
-        if wgt <= 1e-14:
+        if wgt <= _W_MIN:
             continue
         c = nw - 1 - k
         sig = np.sqrt(max(lam[c], 1e-300))
