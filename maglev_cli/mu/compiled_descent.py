@@ -384,13 +384,26 @@ def _complex_objective(M, zb, wb, nb, p, t, grad, ws):
     d log sigma_k^2 / d x_b = 2 (|u_k|^2 - |v_k|^2) summed over block b's entries.
     """
     nz, nw = M.shape
+    dz = np.empty(nz)
+    dw = np.empty(nw)
+    for i in range(nz):
+        dz[i] = np.exp(p[zb[i]])
+    for j in range(nw):
+        dw[j] = np.exp(-p[wb[j]])
     ms = np.empty((nz, nw), dtype=np.complex128)
     for i in range(nz):
         for j in range(nw):
-            ms[i, j] = M[i, j] * np.exp(p[zb[i]] - p[wb[j]])
+            ms[i, j] = M[i, j] * (dz[i] * dw[j])
     if not _finite_matrix(ms):
         return _no_value(grad)
-    gram = np.conj(ms.T) @ ms
+    gram = np.empty((nw, nw), dtype=np.complex128)  # the lower triangle is what _eigh reads
+    for a in range(nw):
+        for c in range(a + 1):
+            acc = 0.0j
+            for i in range(nz):
+                acc += np.conj(ms[i, a]) * ms[i, c]
+            gram[a, c] = acc
+            gram[c, a] = np.conj(acc)
     lam = np.empty(nw)
     V = np.empty((nw, nw), dtype=np.complex128)
     _eigh(gram, lam, V, ws)
