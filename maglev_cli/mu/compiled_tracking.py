@@ -24,7 +24,9 @@ import numpy as np
 from maglev_cli.mu.compiled_descent import jit_in_place
 
 # Plain functions until the first call of track_rows compiles them (as in compiled_descent).
-_KERNELS = ("_lu_solve_both", "_norm", "_finite", "_track_row", "_inverse_iteration_rows")
+_KERNELS = ("_lu_solve_both", "_norm", "_finite", "_track_row", "_inverse_iteration_rows", "_delta_row", "_left_row",
+            "_select_row", "_gradient_row", "_eval_row", "_free_step_row", "_newton_row", "_ascent_row",
+            "_search_rows")
 
 
 def track_rows(A, lam0, x0, y0, iters, rtol):
@@ -57,6 +59,47 @@ def track_rows(A, lam0, x0, y0, iters, rtol):
                                   np.ascontiguousarray(lam0, dtype=np.complex128),
                                   np.ascontiguousarray(x0, dtype=np.complex128),
                                   np.ascontiguousarray(y0, dtype=np.complex128), int(iters), float(rtol))
+
+
+def search_rows(stage, Mr, dc0, P, pair, c, rows, have_prev, layout, iters, newton_iters, rtol, real_enough):
+    """One stage of the real-block lower bound's search (real.certify_real), compiled per row.
+
+    Parameters
+    ----------
+    stage : int
+        0: the first eigen-evaluation (tracked where ``have_prev``, else chosen from a full
+        eig by row parity, as ``real._RealEig._select``), then ``iters`` Newton steps on
+        ``Im lambda = 0``; 1: ``iters`` Newton steps; 2: the projected ascent of ``iters``
+        steps with ``newton_iters`` Newton steps each; 3: a tracked re-evaluation, then
+        ``iters`` Newton steps.
+    Mr : ndarray, complex, shape (R, nz, nw)
+        The matrix of each row.
+    dc0 : ndarray, complex, shape (R, nw, nz)
+        The start perturbations with their real positions zeroed.
+    P : ndarray, shape (R, nb)
+        Real gains and complex-block phases (changed in place on ``rows``).
+    pair : tuple of ndarray
+        ``(lam (R,), x (R, nz), y (R, nz))``, complex: the eigenpairs (changed in place).
+    c : ndarray, complex, shape (R, nb)
+        ``d lambda / dp`` (changed in place).
+    rows : ndarray of int
+        The rows this stage works on.
+    have_prev : ndarray of bool, shape (R,)
+        Stage 0: rows whose ``pair`` is a nearby eigenpair to track from.
+    layout : tuple of ndarray
+        ``(wb, is_real, sw, sz, sb)``: block of each w index, real blocks, and the w index,
+        z index and block of each real position.
+    iters, newton_iters : int
+        Steps of the stage (see ``stage``).
+    rtol : float
+        Relative residual of the tracked eigenpairs.
+    real_enough : float
+        ``|Im lambda| / |lambda|`` at which Newton stops.
+    """
+    jit_in_place(globals(), _KERNELS)
+    lam, x, y = pair
+    _search_rows(int(stage), Mr, dc0, P, lam, c, x, y, np.ascontiguousarray(rows, dtype=np.int64), have_prev, *layout,
+                 int(iters), int(newton_iters), float(rtol), float(real_enough))
 
 
 def _lu_solve_both(A, sig, x, y):
@@ -214,3 +257,226 @@ def _inverse_iteration_rows(A, lam0, x0, y0, iters, rtol):
     for r in range(R):
         lam[r], x[r], y[r], ok[r] = _track_row(A[r], lam0[r], x0[r], y0[r], iters, rtol)
     return lam, x, y, ok
+
+
+# --- the real-block lower bound's search (real.certify_real), one row at a time --------------
+#
+# p holds the real gain of each real block and the phase of each complex block; Delta(p) is
+# the start perturbation dc0 (real positions zeroed) with row w multiplied by exp(j theta of
+# w's block), and the gains at the real positions.  One "eigen-evaluation" is the eigenpair of
+# M Delta(p) (tracked from the previous one, or chosen from a full eig) and d lambda / dp.
+
+def _delta_row(dc0, p, wb, is_real, sw, sz, sb, d):
+    """Delta(p) into d (nw x nz): as real._RealEig.delta on one row."""
+    nw, nz = dc0.shape
+    for w in range(nw):
+        b = wb[w]
+        if is_real[b]:
+            for z in range(nz):
+                d[w, z] = dc0[w, z]
+        else:
+            ph = np.exp(1j * p[b])
+            for z in range(nz):
+                d[w, z] = dc0[w, z] * ph
+    for q in range(sw.size):
+        d[sw[q], sz[q]] = p[sb[q]]
+
+
+def _left_row(X, k):
+    """Row k of X^-1, conjugated (the left eigenvector y with y^H x_j = delta_kj), by LU of X^T;
+    ok False when X is singular to working precision."""
+    n = X.shape[0]
+    e = np.zeros(n, dtype=np.complex128)
+    e[k] = 1.0
+    # X^T z = e_k  <=>  z = (X^-1)[k, :]; _lu_solve_both solves (A - 0 I)^-1 x and (A - 0 I)^-H y
+    z, _, ok = _lu_solve_both(X.T.copy(), 0.0j, e, e)
+    return np.conj(z), ok
+
+
+def _select_row(Md, parity, lam_prev, use_prev):
+    """real._RealEig._select on one row: (lambda, x, y)."""
+    n = Md.shape[0]
+    lam_all, X = np.linalg.eig(Md)
+    k = 0
+    if use_prev:
+        best = np.inf
+        for i in range(n):
+            dist = abs(lam_all[i] - lam_prev)
+            if dist < best:
+                best = dist
+                k = i
+    elif parity == 0:  # large and near the real axis
+        best = -np.inf
+        for i in range(n):
+            val = lam_all[i].real ** 2 / max(abs(lam_all[i]), 1e-300)
+            if val > best:
+                best = val
+                k = i
+    else:  # the largest, for diversity among the starts
+        best = -np.inf
+        for i in range(n):
+            if abs(lam_all[i]) > best:
+                best = abs(lam_all[i])
+                k = i
+    x = X[:, k].copy()
+    y, ok = _left_row(X, k)
+    if not ok:  # a defective eigenvalue: the pseudo-inverse, as the batched code
+        y = np.conj(np.linalg.pinv(X)[k, :])
+    return lam_all[k], x, y
+
+
+def _gradient_row(Mr, d, x, y, wb, is_real, sw, sz, sb, nb):
+    """d lambda / dp = y^H M (d Delta / dp) x (y^H x = 1), as real._RealEig._gradient."""
+    nz, nw = Mr.shape
+    yM = np.zeros(nw, dtype=np.complex128)
+    for w in range(nw):
+        acc = 0.0j
+        for z in range(nz):
+            acc += np.conj(y[z]) * Mr[z, w]
+        yM[w] = acc
+    c = np.zeros(nb, dtype=np.complex128)
+    for w in range(nw):
+        b = wb[w]
+        if not is_real[b]:
+            acc = 0.0j
+            for z in range(nz):
+                acc += d[w, z] * x[z]
+            c[b] += 1j * yM[w] * acc
+    for q in range(sw.size):
+        c[sb[q]] += yM[sw[q]] * x[sz[q]]
+    return c
+
+
+def _eval_row(Mr, dc0, p, wb, is_real, sw, sz, sb, have_prev, lam0, x0, y0, rtol, parity):
+    """(lambda, d lambda/dp, x, y) of M Delta(p), as real._RealEig.__call__ on one row."""
+    nz, nw = Mr.shape
+    nb = is_real.size
+    d = np.empty((nw, nz), dtype=np.complex128)
+    _delta_row(dc0, p, wb, is_real, sw, sz, sb, d)
+    Md = np.zeros((nz, nz), dtype=np.complex128)
+    for i in range(nz):
+        for w in range(nw):
+            m = Mr[i, w]
+            for j in range(nz):
+                Md[i, j] += m * d[w, j]
+    if have_prev:
+        lam, x, y, ok = _track_row(Md, lam0, x0, y0, 4, rtol)
+        if not ok:
+            lam, x, y = _select_row(Md, parity, lam0, True)
+    else:
+        lam, x, y = _select_row(Md, parity, lam0, False)
+    return lam, _gradient_row(Mr, d, x, y, wb, is_real, sw, sz, sb, nb), x, y
+
+
+def _free_step_row(direction, p, is_real, gI, use_gI):
+    """real._free_step on one row."""
+    nb = p.size
+    free = np.ones(nb, dtype=np.bool_)
+    dv = np.zeros(nb)
+    for _ in range(2):
+        for b in range(nb):
+            dv[b] = direction[b] if free[b] else 0.0
+        if use_gI:
+            gg = 0.0
+            dg = 0.0
+            for b in range(nb):
+                g = gI[b] if free[b] else 0.0
+                gg += g * g
+                dg += dv[b] * g
+            coef = dg / (gg if gg > 0 else 1.0)
+            for b in range(nb):
+                dv[b] -= coef * (gI[b] if free[b] else 0.0)
+        for b in range(nb):
+            if is_real[b] and abs(p[b]) >= 1.0 - 1e-12 and np.sign(dv[b]) == np.sign(p[b]) and dv[b] != 0:
+                free[b] = False
+    for b in range(nb):
+        if not free[b]:
+            dv[b] = 0.0
+    return dv
+
+
+def _newton_row(Mr, dc0, p, lam, c, x, y, wb, is_real, sw, sz, sb, iters, rtol, real_enough):
+    """real._newton_real on one row (p changed in place): the final (lambda, c, x, y)."""
+    nb = p.size
+    for it in range(iters):
+        rel = abs(lam.imag) / max(abs(lam), 1e-300)
+        if not (rel > real_enough and (it < 4 or rel < 1e-3)):
+            break
+        direction = np.empty(nb)
+        for b in range(nb):
+            direction[b] = -lam.imag * c[b].imag
+        dv = _free_step_row(direction, p, is_real, direction, False)
+        vv = 0.0
+        for b in range(nb):
+            vv += dv[b] * dv[b]
+        f = lam.imag ** 2 / (vv if vv > 0 else 1.0)
+        big = 0.0
+        for b in range(nb):
+            dv[b] *= f
+            big = max(big, abs(dv[b]))
+        sc = min(1.0, 0.5 / max(big, 1e-300))
+        for b in range(nb):
+            q = p[b] + dv[b] * sc
+            p[b] = min(max(q, -1.0), 1.0) if is_real[b] else q
+        lam, c, x, y = _eval_row(Mr, dc0, p, wb, is_real, sw, sz, sb, True, lam, x, y, rtol, 0)
+    return lam, c, x, y
+
+
+def _ascent_row(Mr, dc0, p, lam, c, x, y, wb, is_real, sw, sz, sb, iters, newton_iters, rtol, real_enough):
+    """The projected ascent of real.certify_real on one row (p changed in place where a step is taken)."""
+    nb = p.size
+    alpha = 0.2
+    h = np.empty(nb)
+    gI = np.empty(nb)
+    trial = np.empty(nb)
+    for _ in range(iters):
+        al = abs(lam)
+        for b in range(nb):
+            h[b] = (np.conj(lam) * c[b]).real / al  # gradient of |lambda|
+            gI[b] = c[b].imag
+        dv = _free_step_row(h, p, is_real, gI, True)
+        nrm = 0.0
+        for b in range(nb):
+            nrm = max(nrm, abs(dv[b]))
+        move = nrm > 1e-12
+        if move:
+            for b in range(nb):
+                q = p[b] + alpha * dv[b] / nrm
+                trial[b] = min(max(q, -1.0), 1.0) if is_real[b] else q
+            lt, ct, xt, yt = _eval_row(Mr, dc0, trial, wb, is_real, sw, sz, sb, True, lam, x, y, rtol, 0)
+            lt, ct, xt, yt = _newton_row(Mr, dc0, trial, lt, ct, xt, yt, wb, is_real, sw, sz, sb, newton_iters, rtol,
+                                         real_enough)
+            good = abs(lt.imag) <= 1e-10 * abs(lt) and abs(lt) > al * (1 + 1e-12)
+        else:
+            good = False
+        if good:
+            p[:] = trial
+            lam, c, x, y = lt, ct, xt, yt
+            alpha = min(2 * alpha, 0.5)
+        else:
+            alpha *= 0.25
+        if not (move and alpha > 1e-6):
+            break
+    return lam, c, x, y
+
+
+def _search_rows(stage, Mr, dc0, P, lam, c, x, y, rows, have_prev, wb, is_real, sw, sz, sb, iters, newton_iters, rtol,
+                 real_enough):
+    """One stage of real.certify_real's search on the rows ``rows`` (P, lam, c, x, y changed in place).
+
+    stage 0: the first eigen-evaluation (tracked from (lam, x, y) where ``have_prev``, else
+    chosen by row parity as in the batched code), then ``iters`` Newton steps; stage 1:
+    ``iters`` Newton steps; stage 2: the ascent of ``iters`` steps with ``newton_iters`` Newton
+    steps each; stage 3: a tracked re-evaluation (tolerance rtol), then ``iters`` Newton steps.
+    """
+    for i in range(rows.size):
+        r = rows[i]
+        if stage == 0 or stage == 3:  # (stage 3 always tracks)
+            lam[r], c[r], x[r], y[r] = _eval_row(Mr[r], dc0[r], P[r], wb, is_real, sw, sz, sb,
+                                                 stage == 3 or have_prev[r], lam[r], x[r], y[r], rtol, i % 2)
+        if stage == 2:
+            lam[r], c[r], x[r], y[r] = _ascent_row(Mr[r], dc0[r], P[r], lam[r], c[r], x[r], y[r], wb, is_real, sw, sz,
+                                                   sb, iters, newton_iters, rtol, real_enough)
+        else:
+            lam[r], c[r], x[r], y[r] = _newton_row(Mr[r], dc0[r], P[r], lam[r], c[r], x[r], y[r], wb, is_real, sw, sz,
+                                                   sb, iters, rtol, real_enough)

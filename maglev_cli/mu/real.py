@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from maglev_cli.mu.common import struct_norm
-from maglev_cli.mu.compiled_tracking import track_rows
+from maglev_cli.mu.compiled_tracking import search_rows, track_rows
 
 _N_ASCENT_PER_FREQ = 1
 _ASCENT_NEWTON = 4
@@ -217,6 +217,33 @@ def _newton_real(ev, p, rows, st, iters):
     return p, (lam, c, x, y)
 
 
+def _compiled_search(ev, p, start):
+    """The search stages of :func:`certify_real` compiled per row (mu/compiled_tracking.py).
+
+    Returns ``search(stage, rows, iters, newton_iters=0, rtol=_TRACK_SEARCH) -> (lam, c, x, y)``,
+    which runs one stage on ``rows`` and updates ``p`` and the eigenpairs in place (the
+    arrays it returns are the same each call).
+    """
+    lay = ev.lay
+    R = p.shape[0]
+    nz = ev.Mr.shape[1]
+    if start is None:
+        lam, x, y = np.zeros(R, complex), np.zeros((R, nz), complex), np.zeros((R, nz), complex)
+        have = np.zeros(R, dtype=bool)
+    else:
+        lam, x, y = (np.array(v, dtype=complex) for v in start)
+        have = np.ones(R, dtype=bool)
+    c = np.zeros((R, lay.nb), dtype=complex)
+    layout = (np.argmax(lay.Ew, axis=1).astype(np.int64), np.ascontiguousarray(lay.is_real, dtype=np.bool_),
+              ev.sw.astype(np.int64), ev.sz.astype(np.int64), np.argmax(ev.Es, axis=1).astype(np.int64))
+    Mr, dc0 = np.ascontiguousarray(ev.Mr, dtype=complex), np.ascontiguousarray(ev.dc0, dtype=complex)
+
+    def search(stage, rows, iters, newton_iters=0, rtol=_TRACK_SEARCH):
+        search_rows(stage, Mr, dc0, p, (lam, x, y), c, rows, have, layout, iters, newton_iters, rtol, _REAL_ENOUGH)
+        return lam, c, x, y
+    return search
+
+
 def _best_per_group(val, group, k):
     """Indices of the k largest values within each group (ties in index order)."""
     order = np.lexsort((-val, group))
@@ -277,20 +304,30 @@ def certify_real(M, lay, fidx, delta, start=None, ascent_iters=None):
     ev = _RealEig(M[fidx], lay, delta)
     rows = np.arange(R)
     p = ev.p0.copy()
-    p, st = _newton_real(ev, p, rows, ev(p, rows, start), 3)
+    if _COMPILED:
+        search = _compiled_search(ev, p, start)
+        st = search(0, rows, 3)
+    else:
+        p, st = _newton_real(ev, p, rows, ev(p, rows, start), 3)
     lam = st[0]
     score = lam.real ** 2 / np.maximum(np.abs(lam), 1e-300)  # large and near the real axis
     keep = _best_per_group(score, fidx, 3)
     dropped = np.setdiff1d(rows, keep)
     lam[dropped] = 1j  # not real: certifies nothing
-    p[keep], sk = _newton_real(ev, p[keep], keep, tuple(v[keep] for v in st), 7)
-    for v, vk in zip(st, sk):
-        v[keep] = vk
+    if _COMPILED:
+        search(1, keep, 7)
+    else:
+        p[keep], sk = _newton_real(ev, p[keep], keep, tuple(v[keep] for v in st), 7)
+        for v, vk in zip(st, sk):
+            v[keep] = vk
     lam, c, x, y = st
     on = (np.abs(lam.imag) <= 1e-10 * np.abs(lam)) & (np.abs(lam) > 0)
     alpha = np.full(R, 0.2)
     act = _best_per_group(np.where(on, np.abs(lam), -1.0), fidx, _N_ASCENT_PER_FREQ)
     act = act[on[act]]
+    if _COMPILED:
+        search(2, act, ascent_iters, _ASCENT_NEWTON)
+        act = act[:0]
     for _ in range(ascent_iters):
         if act.size == 0:
             break
@@ -312,7 +349,9 @@ def certify_real(M, lay, fidx, delta, start=None, ascent_iters=None):
     # (tracked exactly) make the eigenvalue real again where the search left it off.
     ev.rtol = _TRACK_EXACT
     cand = np.flatnonzero((np.abs(lam.imag) <= 1e-6 * np.abs(lam)) & (np.abs(lam) > 0))
-    if cand.size:
+    if cand.size and _COMPILED:
+        search(3, cand, 3, rtol=_TRACK_EXACT)
+    elif cand.size:
         st = ev(p[cand], cand, (lam[cand], x[cand], y[cand]))
         p[cand], (lam[cand], c[cand], x[cand], y[cand]) = _newton_real(ev, p[cand], cand, st, 3)
     d = ev.delta(p, rows)
