@@ -57,7 +57,7 @@ def supported(lay: Layout) -> bool:
 # The kernels below are plain functions until the first use compiles them (jit_in_place): numba
 # is imported then, not with maglev.  Callees come first: a kernel's calls resolve to the
 # compiled globals.
-_KERNELS = ("_eig_workspace", "_hermitian_eig", "_eigh", "_finite_matrix", "_no_value", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
+_KERNELS = ("_eig_workspace", "_tridiagonal_ql", "_eig_values", "_eig_vector", "_hermitian_eig", "_finite_matrix", "_no_value", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
             "_descend_rows", "_objective_rows")
 
 
@@ -100,14 +100,14 @@ _W_MIN = 1e-17
 
 
 def _eig_workspace(n):
-    """Scratch arrays of :func:`_hermitian_eig` for n x n matrices."""
-    return (np.empty((n, n), np.complex128), np.empty((n, n), np.complex128), np.empty(n, np.complex128),
-            np.empty(n, np.complex128), np.empty(n, np.complex128), np.empty(n), np.empty(n),
-            np.empty(n, np.complex128), np.empty((n, n)), np.empty(n, np.int64))
+    """Scratch arrays of :func:`_eig_values` for n x n matrices."""
+    return (np.empty((n, n), np.complex128), np.empty((n, n), np.complex128), np.empty(n), np.empty(n, np.complex128),
+            np.empty(n, np.complex128), np.empty(n), np.empty(n), np.empty(n, np.complex128), np.empty((n, n)),
+            np.empty(n, np.int64), np.empty((n, n), np.complex128), np.zeros(1, np.int64))
 
 
-def _hermitian_eig(H, lam, V, ws):
-    """Eigenvalues (ascending, into ``lam``) and orthonormal eigenvectors (columns of ``V``) of Hermitian H.
+def _eig_values(H, lam, ws):
+    """Eigenvalues of Hermitian H, ascending, into ``lam``; the eigenvectors on demand (:func:`_eig_vector`).
 
     Householder reduction to tridiagonal form (Golub and Van Loan 2013, Matrix
     Computations, 4th ed., alg. 8.3.1, for Hermitian matrices: reflectors
@@ -115,10 +115,37 @@ def _hermitian_eig(H, lam, V, ws):
     makes the subdiagonal real, then the implicit QL iteration with Wilkinson-type
     shifts on the real tridiagonal matrix (the EISPACK tql2 algorithm: Bowdler, Martin,
     Reinsch and Wilkinson 1968, Numer. Math. 11), the rotations accumulated in a real
-    matrix, and the eigenvectors ``V = Q Phi Z``.  Only the lower triangle of H is read.
-    Returns False if the QL iteration did not converge (the caller then uses LAPACK).
+    matrix Z.  An eigenvector is then ``Q Phi z``, the reflectors applied to one column
+    of Z (O(n^2)), so that an objective whose smoothed maximum weights only its top
+    eigenvalues pays for those eigenvectors only.  Only the lower triangle of H is read.
+    Above _EIG_MAX, or where the QL iteration does not converge, numba's LAPACK eigh
+    is used instead (``ws[-1][0] = 1``; :func:`_eig_vector` then copies its vectors).
     """
-    A, Q, v, p, w, d, e, phi, Z, order = ws
+    A, R, tau, p, w, d, e, phi, Z, order, VL, mode = ws
+    n = H.shape[0]
+    if n > _EIG_MAX or not _tridiagonal_ql(H, A, R, tau, p, w, d, e, phi, Z):
+        lam2, V2 = np.linalg.eigh(H)
+        lam[:] = lam2
+        VL[:, :] = V2
+        mode[0] = 1
+        return
+    mode[0] = 0
+    for i in range(n):
+        order[i] = i
+    for j in range(n):  # ascending order (selection sort: n is small)
+        kmin = j
+        for k in range(j + 1, n):
+            if d[order[k]] < d[order[kmin]]:
+                kmin = k
+        tmp = order[j]
+        order[j] = order[kmin]
+        order[kmin] = tmp
+    for j in range(n):
+        lam[j] = d[order[j]]
+
+
+def _tridiagonal_ql(H, A, R, tau, p, w, d, e, phi, Z):
+    """The reduction and QL iteration of :func:`_eig_values`; False if QL did not converge."""
     n = H.shape[0]
     for i in range(n):
         for j in range(i + 1):
@@ -126,11 +153,10 @@ def _hermitian_eig(H, lam, V, ws):
             A[j, i] = np.conj(H[i, j])
         A[i, i] = H[i, i].real
         for j in range(n):
-            Q[i, j] = 0.0
             Z[i, j] = 0.0
-        Q[i, i] = 1.0
         Z[i, i] = 1.0
         e[i] = 0.0
+        tau[i] = 0.0
     for k in range(n - 2):
         xn2 = 0.0
         for i in range(k + 2, n):
@@ -142,38 +168,32 @@ def _hermitian_eig(H, lam, V, ws):
         nrm = np.sqrt(a0 * a0 + xn2)
         ph = x0 / a0 if a0 > 0.0 else 1.0 + 0.0j
         alpha = -ph * nrm
-        v[k + 1] = x0 - alpha
+        R[k + 1, k] = x0 - alpha  # column k of R: the reflector's v (entries k+1..n-1)
         for i in range(k + 2, n):
-            v[i] = A[i, k]
-        tau = 2.0 / (abs(v[k + 1]) ** 2 + xn2)
+            R[i, k] = A[i, k]
+        t = 2.0 / (abs(R[k + 1, k]) ** 2 + xn2)
+        tau[k] = t
         # A <- P A P on the trailing block: p = tau A v, w = p - (tau/2)(v^H p) v,
         # A <- A - v w^H - w v^H
         for i in range(k + 1, n):
             acc = 0.0j
             for j in range(k + 1, n):
-                acc += A[i, j] * v[j]
-            p[i] = tau * acc
+                acc += A[i, j] * R[j, k]
+            p[i] = t * acc
         K = 0.0j
         for i in range(k + 1, n):
-            K += np.conj(v[i]) * p[i]
-        K *= 0.5 * tau
+            K += np.conj(R[i, k]) * p[i]
+        K *= 0.5 * t
         for i in range(k + 1, n):
-            w[i] = p[i] - K * v[i]
+            w[i] = p[i] - K * R[i, k]
         for i in range(k + 1, n):
             for j in range(k + 1, n):
-                A[i, j] -= v[i] * np.conj(w[j]) + w[i] * np.conj(v[j])
+                A[i, j] -= R[i, k] * np.conj(w[j]) + w[i] * np.conj(R[j, k])
         A[k + 1, k] = alpha
         A[k, k + 1] = np.conj(alpha)
         for i in range(k + 2, n):
             A[i, k] = 0.0
             A[k, i] = 0.0
-        for r in range(n):  # Q <- Q P
-            acc = 0.0j
-            for j in range(k + 1, n):
-                acc += Q[r, j] * v[j]
-            acc *= tau
-            for j in range(k + 1, n):
-                Q[r, j] -= acc * np.conj(v[j])
     # T = Phi T_real Phi^H with T_real[i + 1, i] = |T[i + 1, i]|
     phi[0] = 1.0
     for i in range(n):
@@ -235,35 +255,44 @@ def _hermitian_eig(H, lam, V, ws):
     for i in range(n):
         if not np.isfinite(d[i]):
             return False
-        for r in range(n):
-            Q[r, i] *= phi[i]
-        order[i] = i
-    for j in range(n):  # ascending order (selection sort: n is small)
-        kmin = j
-        for k in range(j + 1, n):
-            if d[order[k]] < d[order[kmin]]:
-                kmin = k
-        tmp = order[j]
-        order[j] = order[kmin]
-        order[kmin] = tmp
-    for j in range(n):
-        jj = order[j]
-        lam[j] = d[jj]
-        for r in range(n):
-            acc = 0.0j
-            for i in range(n):
-                acc += Q[r, i] * Z[i, jj]
-            V[r, j] = acc
     return True
 
 
-def _eigh(H, lam, V, ws):
-    """:func:`_hermitian_eig` into ``lam``, ``V``; numba's LAPACK eigh above _EIG_MAX or where QL did not converge."""
-    if H.shape[0] <= _EIG_MAX and _hermitian_eig(H, lam, V, ws):
+def _eig_vector(ws, j, out):
+    """The unit eigenvector of the j-th smallest eigenvalue of the last :func:`_eig_values` into ``out``."""
+    A, R, tau, p, w, d, e, phi, Z, order, VL, mode = ws
+    n = out.size
+    if mode[0] == 1:
+        for i in range(n):
+            out[i] = VL[i, j]
         return
-    lam2, V2 = np.linalg.eigh(H)
-    lam[:] = lam2
-    V[:, :] = V2
+    jj = order[j]
+    for i in range(n):
+        out[i] = phi[i] * Z[i, jj]
+    for k in range(n - 3, -1, -1):  # Q = P_0 P_1 ... P_(n-3): apply the last reflector first
+        t = tau[k]
+        if t == 0.0:
+            continue
+        acc = 0.0j
+        for i in range(k + 1, n):
+            acc += np.conj(R[i, k]) * out[i]
+        acc *= t
+        for i in range(k + 1, n):
+            out[i] -= acc * R[i, k]
+
+
+def _hermitian_eig(H, lam, V, ws):
+    """All eigenvalues (ascending) and eigenvectors (columns of ``V``) of Hermitian H (:func:`_eig_values`).
+
+    Returns True where the tridiagonal QL iteration gave them, False where LAPACK did.
+    """
+    _eig_values(H, lam, ws)
+    col = np.empty(H.shape[0], np.complex128)
+    for j in range(H.shape[0]):
+        _eig_vector(ws, j, col)
+        for i in range(H.shape[0]):
+            V[i, j] = col[i]
+    return ws[-1][0] == 0
 
 
 def _finite_matrix(A):
@@ -328,8 +357,8 @@ def _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad, ws):
     if not _finite_matrix(H):
         return _no_value(grad)
     lam = np.empty(nw)
-    V = np.empty((nw, nw), dtype=np.complex128)
-    _eigh(H, lam, V, ws)
+    _eig_values(H, lam, ws)
+    vk = np.empty(nw, dtype=np.complex128)
     top = lam[nw - 1]
     wk = np.empty(nw)
     tot = 0.0
@@ -347,13 +376,14 @@ def _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad, ws):
         wgt = wk[k] / tot
         if wgt <= _W_MIN:
             continue
+        _eig_vector(ws, k, vk)
         for i in range(nz):  # P = M' v
             acc = 0.0j
             for j in range(nw):
-                acc += ms[i, j] * V[j, k]
+                acc += ms[i, j] * vk[j]
             P[i] = acc
         for q in range(npos):  # Q = G^H v
-            Q[sz[q]] = gv[q] * V[sw[q], k]
+            Q[sz[q]] = gv[q] * vk[sw[q]]
         for j in range(nw):  # S = M'^H P, T = M'^H Q
             acc = 0.0j
             acc2 = 0.0j
@@ -366,9 +396,9 @@ def _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad, ws):
         for i in range(nz):
             grad[zb[i]] += 2.0 * wgt * (P[i].real ** 2 + P[i].imag ** 2 - (np.conj(Q[i]) * P[i]).imag)
         for j in range(nw):
-            grad[wb[j]] += 2.0 * wgt * (-(np.conj(S[j]) * V[j, k]).real + (np.conj(T[j]) * V[j, k]).imag)
+            grad[wb[j]] += 2.0 * wgt * (-(np.conj(S[j]) * vk[j]).real + (np.conj(T[j]) * vk[j]).imag)
         for q in range(npos):
-            grad[nb + sb[q]] -= 2.0 * wgt * (np.conj(V[sw[q], k]) * P[sz[q]]).imag
+            grad[nb + sb[q]] -= 2.0 * wgt * (np.conj(vk[sw[q]]) * P[sz[q]]).imag
     for b in range(nb):  # chain rule of g = sinh(gamma)
         grad[nb + b] *= np.cosh(min(max(p[nb + b], -ASINH_G_MAX), ASINH_G_MAX))
     return f, top
@@ -405,8 +435,8 @@ def _complex_objective(M, zb, wb, nb, p, t, grad, ws):
             gram[a, c] = acc
             gram[c, a] = np.conj(acc)
     lam = np.empty(nw)
-    V = np.empty((nw, nw), dtype=np.complex128)
-    _eigh(gram, lam, V, ws)
+    _eig_values(gram, lam, ws)
+    vk = np.empty(nw, dtype=np.complex128)
     lmax = lam[nw - 1]
     top = np.log(max(lmax, 1e-300))
     floor = 1e-300 + 1e-34 * max(lmax, 0.0)
@@ -424,16 +454,17 @@ def _complex_objective(M, zb, wb, nb, p, t, grad, ws):
         if wgt <= _W_MIN:
             continue
         c = nw - 1 - k
+        _eig_vector(ws, c, vk)
         sig = np.sqrt(max(lam[c], 1e-300))
         for i in range(nz):
             acc = 0.0j
             for j in range(nw):
-                acc += ms[i, j] * V[j, c]
+                acc += ms[i, j] * vk[j]
             u[i] = acc / sig
         for i in range(nz):
             grad[zb[i]] += 2.0 * wgt * (u[i].real ** 2 + u[i].imag ** 2)
         for j in range(nw):
-            grad[wb[j]] -= 2.0 * wgt * (V[j, c].real ** 2 + V[j, c].imag ** 2)
+            grad[wb[j]] -= 2.0 * wgt * (vk[j].real ** 2 + vk[j].imag ** 2)
     return f, top
 
 
