@@ -24,9 +24,9 @@ import numpy as np
 from maglev_cli.mu.compiled_descent import jit_in_place
 
 # Plain functions until the first call of track_rows compiles them (as in compiled_descent).
-_KERNELS = ("_lu_solve_both", "_norm", "_finite", "_track_row", "_inverse_iteration_rows", "_delta_row", "_left_row",
-            "_select_row", "_gradient_row", "_eval_row", "_free_step_row", "_newton_row", "_ascent_row",
-            "_search_rows")
+_KERNELS = ("_track_workspace", "_lu_solve_ws", "_lu_solve_both", "_norm", "_finite", "_track_row_ws",
+            "_inverse_iteration_rows", "_delta_row", "_left_row", "_select_row", "_eval_workspace", "_gradient_row",
+            "_eval_row", "_free_step_row", "_newton_row", "_ascent_row", "_search_rows")
 
 
 def track_rows(A, lam0, x0, y0, iters, rtol):
@@ -102,16 +102,22 @@ def search_rows(stage, Mr, dc0, P, pair, c, rows, have_prev, layout, iters, newt
                  int(iters), int(newton_iters), float(rtol), float(real_enough))
 
 
-def _lu_solve_both(A, sig, x, y):
-    """``(A - sig I)^-1 x`` and ``(A - sig I)^-H y`` by one LU factorization with partial pivoting.
+def _track_workspace(n):
+    """Scratch arrays of :func:`_track_row_ws` for n x n matrices: LU, pivots, and seven vectors."""
+    return (np.empty((n, n), np.complex128), np.empty(n, np.int64), np.empty(n, np.complex128),
+            np.empty(n, np.complex128), np.empty(n, np.complex128), np.empty(n, np.complex128),
+            np.empty(n, np.complex128), np.empty(n, np.complex128), np.empty(n, np.complex128))
 
-    Returns (u, v, ok); ok is False when a pivot is zero or not finite.
-    """
+
+def _lu_solve_ws(A, sig, x, y, LU, piv, u, w, v):
+    """``(A - sig I)^-1 x`` into u and ``(A - sig I)^-H y`` into v by one LU factorization with partial
+    pivoting (scratch LU, piv, w); False when a pivot is zero or not finite."""
     n = A.shape[0]
-    LU = A.copy()
     for i in range(n):
+        for j in range(n):
+            LU[i, j] = A[i, j]
         LU[i, i] -= sig
-    piv = np.arange(n)
+        piv[i] = i
     for k in range(n):
         p = k
         big = abs(LU[k, k])
@@ -120,7 +126,7 @@ def _lu_solve_both(A, sig, x, y):
                 big = abs(LU[i, k])
                 p = i
         if not (big > 0.0) or not np.isfinite(big):
-            return x, y, False
+            return False
         if p != k:
             for j in range(n):
                 tmp = LU[k, j]
@@ -134,7 +140,6 @@ def _lu_solve_both(A, sig, x, y):
             for j in range(k + 1, n):
                 LU[i, j] -= LU[i, k] * LU[k, j]
     # (A - sig I)[piv] = L U: solve L U u = x[piv]
-    u = np.empty(n, dtype=np.complex128)
     for i in range(n):
         u[i] = x[piv[i]]
     for i in range(n):
@@ -145,7 +150,8 @@ def _lu_solve_both(A, sig, x, y):
             u[i] -= LU[i, j] * u[j]
         u[i] /= LU[i, i]
     # (A - sig I)^H = U^H L^H P: solve U^H w = y, L^H z = w, v = P^T z
-    w = y.copy()
+    for i in range(n):
+        w[i] = y[i]
     for i in range(n):
         for j in range(i):
             w[i] -= np.conj(LU[j, i]) * w[j]
@@ -153,9 +159,19 @@ def _lu_solve_both(A, sig, x, y):
     for i in range(n - 1, -1, -1):
         for j in range(i + 1, n):
             w[i] -= np.conj(LU[j, i]) * w[j]
-    v = np.empty(n, dtype=np.complex128)
     for i in range(n):
         v[piv[i]] = w[i]
+    return True
+
+
+def _lu_solve_both(A, sig, x, y):
+    """:func:`_lu_solve_ws` with its own arrays: (u, v, ok), (x, y, False) when a pivot is zero."""
+    n = A.shape[0]
+    u = np.empty(n, dtype=np.complex128)
+    v = np.empty(n, dtype=np.complex128)
+    if not _lu_solve_ws(A, sig, x, y, np.empty((n, n), np.complex128), np.empty(n, np.int64), u,
+                        np.empty(n, np.complex128), v):
+        return x, y, False
     return u, v, True
 
 
@@ -170,26 +186,29 @@ def _finite(z):
     return np.isfinite(z.real) and np.isfinite(z.imag)
 
 
-def _track_row(A, lam0, x0, y0, iters, rtol):
-    """real._inverse_iteration on one matrix: (lambda, x, y, converged).
+def _track_row_ws(A, lam0, x0, y0, iters, rtol, tw):
+    """real._inverse_iteration on one matrix: (lambda, converged), the vectors in ``tw[5]``, ``tw[6]``.
 
-    Written with explicit loops: at n = 5 numba's array expressions and BLAS calls cost
-    more in allocation and call overhead than the arithmetic.
+    Written with explicit loops into preallocated arrays (``tw``, :func:`_track_workspace`):
+    at n = 5 numba's array expressions, BLAS calls and allocations cost more than the
+    arithmetic.  ``x0``, ``y0`` may be ``tw[5]``, ``tw[6]`` themselves.
     """
+    LU, piv, xa, w, ya, x, y, Ax, r = tw
     n = A.shape[0]
-    x = x0.copy()
-    y = y0.copy()
+    for i in range(n):
+        x[i] = x0[i]
+        y[i] = y0[i]
     lam = lam0
     scale = 0.0
     for i in range(n):
         for j in range(n):
             scale += A[i, j].real ** 2 + A[i, j].imag ** 2
     scale = np.sqrt(scale)
-    Ax = np.zeros(n, dtype=np.complex128)
     for i in range(n):
+        acc = 0j
         for j in range(n):
-            Ax[i] += A[i, j] * x[j]
-    r = np.empty(n, dtype=np.complex128)
+            acc += A[i, j] * x[j]
+        Ax[i] = acc
     for _ in range(iters):
         yx = 0j
         yax = 0j
@@ -203,8 +222,7 @@ def _track_row(A, lam0, x0, y0, iters, rtol):
                 sig = s
         # an exact eigenvalue as shift makes A - sigma I singular: nudge it off
         sig = sig + 1e-13 * (abs(sig) + scale)
-        xa, ya, ok = _lu_solve_both(A, sig, x, y)
-        if not ok:
+        if not _lu_solve_ws(A, sig, x, y, LU, piv, xa, w, ya):
             break
         # (numba's complex division raises on a zero divisor whatever the error model:
         # divide by multiplying with a float reciprocal, inf for a zero vector, which the
@@ -241,21 +259,27 @@ def _track_row(A, lam0, x0, y0, iters, rtol):
             finite = finite and _finite(xa[i]) and _finite(ya[i])
         if not finite:
             break
-        x, y, lam = xa, ya, la
+        for i in range(n):
+            x[i] = xa[i]
+            y[i] = ya[i]
+        lam = la
         if yx != 0 and rx <= rtol * scale and ry <= rtol * scale:
-            return lam, x, y, True
-    return lam, x, y, False
+            return lam, True
+    return lam, False
 
 
 def _inverse_iteration_rows(A, lam0, x0, y0, iters, rtol):
-    """:func:`_track_row` on every matrix of ``A`` (R, n, n): (lambda (R,), x, y (R, n), converged (R,))."""
+    """:func:`_track_row_ws` on every matrix of ``A`` (R, n, n): (lambda (R,), x, y (R, n), converged (R,))."""
     R, n, _ = A.shape
     lam = np.empty(R, dtype=np.complex128)
     x = np.empty((R, n), dtype=np.complex128)
     y = np.empty((R, n), dtype=np.complex128)
     ok = np.zeros(R, dtype=np.bool_)
+    tw = _track_workspace(n)
     for r in range(R):
-        lam[r], x[r], y[r], ok[r] = _track_row(A[r], lam0[r], x0[r], y0[r], iters, rtol)
+        lam[r], ok[r] = _track_row_ws(A[r], lam0[r], x0[r], y0[r], iters, rtol, tw)
+        x[r] = tw[5]
+        y[r] = tw[6]
     return lam, x, y, ok
 
 
@@ -325,16 +349,22 @@ def _select_row(Md, parity, lam_prev, use_prev):
     return lam_all[k], x, y
 
 
-def _gradient_row(Mr, d, x, y, wb, is_real, sw, sz, sb, nb):
-    """d lambda / dp = y^H M (d Delta / dp) x (y^H x = 1), as real._RealEig._gradient."""
+def _eval_workspace(nz, nw, nb):
+    """Scratch arrays of :func:`_eval_row`: Delta (nw x nz), M Delta, y^H M, d lambda / dp, and the tracking's."""
+    return (np.empty((nw, nz), np.complex128), np.empty((nz, nz), np.complex128), np.empty(nw, np.complex128),
+            np.empty(nb, np.complex128), _track_workspace(nz))
+
+
+def _gradient_row(Mr, d, x, y, wb, is_real, sw, sz, sb, yM, c):
+    """d lambda / dp = y^H M (d Delta / dp) x (y^H x = 1) into c, as real._RealEig._gradient."""
     nz, nw = Mr.shape
-    yM = np.zeros(nw, dtype=np.complex128)
     for w in range(nw):
         acc = 0.0j
         for z in range(nz):
             acc += np.conj(y[z]) * Mr[z, w]
         yM[w] = acc
-    c = np.zeros(nb, dtype=np.complex128)
+    for b in range(c.size):
+        c[b] = 0.0
     for w in range(nw):
         b = wb[w]
         if not is_real[b]:
@@ -344,28 +374,36 @@ def _gradient_row(Mr, d, x, y, wb, is_real, sw, sz, sb, nb):
             c[b] += 1j * yM[w] * acc
     for q in range(sw.size):
         c[sb[q]] += yM[sw[q]] * x[sz[q]]
-    return c
 
 
-def _eval_row(Mr, dc0, p, wb, is_real, sw, sz, sb, have_prev, lam0, x0, y0, rtol, parity):
-    """(lambda, d lambda/dp, x, y) of M Delta(p), as real._RealEig.__call__ on one row."""
+def _eval_row(Mr, dc0, p, wb, is_real, sw, sz, sb, have_prev, lam0, x0, y0, rtol, parity, ew):
+    """(lambda, d lambda/dp, x, y) of M Delta(p), as real._RealEig.__call__ on one row.
+
+    The returned c, x, y are arrays of the workspace ``ew`` (:func:`_eval_workspace`), which the
+    next evaluation overwrites; ``x0``, ``y0`` may be those arrays.
+    """
+    d, Md, yM, c, tw = ew
+    x, y = tw[5], tw[6]
     nz, nw = Mr.shape
-    nb = is_real.size
-    d = np.empty((nw, nz), dtype=np.complex128)
     _delta_row(dc0, p, wb, is_real, sw, sz, sb, d)
-    Md = np.zeros((nz, nz), dtype=np.complex128)
     for i in range(nz):
+        for j in range(nz):
+            Md[i, j] = 0.0
         for w in range(nw):
             m = Mr[i, w]
             for j in range(nz):
                 Md[i, j] += m * d[w, j]
+    ok = False
+    lam = lam0
     if have_prev:
-        lam, x, y, ok = _track_row(Md, lam0, x0, y0, 4, rtol)
-        if not ok:
-            lam, x, y = _select_row(Md, parity, lam0, True)
-    else:
-        lam, x, y = _select_row(Md, parity, lam0, False)
-    return lam, _gradient_row(Mr, d, x, y, wb, is_real, sw, sz, sb, nb), x, y
+        lam, ok = _track_row_ws(Md, lam0, x0, y0, 4, rtol, tw)
+    if not ok:
+        lam, xs, ys = _select_row(Md, parity, lam0, have_prev)
+        for i in range(nz):
+            x[i] = xs[i]
+            y[i] = ys[i]
+    _gradient_row(Mr, d, x, y, wb, is_real, sw, sz, sb, yM, c)
+    return lam, c, x, y
 
 
 def _free_step_row(direction, p, is_real, gI, use_gI):
@@ -395,14 +433,17 @@ def _free_step_row(direction, p, is_real, gI, use_gI):
     return dv
 
 
-def _newton_row(Mr, dc0, p, lam, c, x, y, wb, is_real, sw, sz, sb, iters, rtol, real_enough):
-    """real._newton_real on one row (p changed in place): the final (lambda, c, x, y)."""
+def _newton_row(Mr, dc0, p, lam, c, x, y, wb, is_real, sw, sz, sb, iters, rtol, real_enough, ew):
+    """real._newton_real on one row (p changed in place): the final (lambda, c, x, y).
+
+    c, x, y are the inputs if no step was taken, else arrays of the workspace ``ew``.
+    """
     nb = p.size
+    direction = np.empty(nb)
     for it in range(iters):
         rel = abs(lam.imag) / max(abs(lam), 1e-300)
         if not (rel > real_enough and (it < 4 or rel < 1e-3)):
             break
-        direction = np.empty(nb)
         for b in range(nb):
             direction[b] = -lam.imag * c[b].imag
         dv = _free_step_row(direction, p, is_real, direction, False)
@@ -418,13 +459,19 @@ def _newton_row(Mr, dc0, p, lam, c, x, y, wb, is_real, sw, sz, sb, iters, rtol, 
         for b in range(nb):
             q = p[b] + dv[b] * sc
             p[b] = min(max(q, -1.0), 1.0) if is_real[b] else q
-        lam, c, x, y = _eval_row(Mr, dc0, p, wb, is_real, sw, sz, sb, True, lam, x, y, rtol, 0)
+        lam, c, x, y = _eval_row(Mr, dc0, p, wb, is_real, sw, sz, sb, True, lam, x, y, rtol, 0, ew)
     return lam, c, x, y
 
 
-def _ascent_row(Mr, dc0, p, lam, c, x, y, wb, is_real, sw, sz, sb, iters, newton_iters, rtol, real_enough):
-    """The projected ascent of real.certify_real on one row (p changed in place where a step is taken)."""
+def _ascent_row(Mr, dc0, p, lam, c, x, y, wb, is_real, sw, sz, sb, iters, newton_iters, rtol, real_enough, ew):
+    """The projected ascent of real.certify_real on one row (p changed in place where a step is taken).
+
+    The accepted state is kept in arrays of its own (the trials' live in the workspace).
+    """
     nb = p.size
+    c = c.copy()
+    x = x.copy()
+    y = y.copy()
     alpha = 0.2
     h = np.empty(nb)
     gI = np.empty(nb)
@@ -439,19 +486,22 @@ def _ascent_row(Mr, dc0, p, lam, c, x, y, wb, is_real, sw, sz, sb, iters, newton
         for b in range(nb):
             nrm = max(nrm, abs(dv[b]))
         move = nrm > 1e-12
+        good = False
         if move:
             for b in range(nb):
                 q = p[b] + alpha * dv[b] / nrm
                 trial[b] = min(max(q, -1.0), 1.0) if is_real[b] else q
-            lt, ct, xt, yt = _eval_row(Mr, dc0, trial, wb, is_real, sw, sz, sb, True, lam, x, y, rtol, 0)
+            lt, ct, xt, yt = _eval_row(Mr, dc0, trial, wb, is_real, sw, sz, sb, True, lam, x, y, rtol, 0, ew)
             lt, ct, xt, yt = _newton_row(Mr, dc0, trial, lt, ct, xt, yt, wb, is_real, sw, sz, sb, newton_iters, rtol,
-                                         real_enough)
+                                         real_enough, ew)
             good = abs(lt.imag) <= 1e-10 * abs(lt) and abs(lt) > al * (1 + 1e-12)
-        else:
-            good = False
+            if good:
+                p[:] = trial
+                lam = lt
+                c[:] = ct
+                x[:] = xt
+                y[:] = yt
         if good:
-            p[:] = trial
-            lam, c, x, y = lt, ct, xt, yt
             alpha = min(2 * alpha, 0.5)
         else:
             alpha *= 0.25
@@ -469,14 +519,20 @@ def _search_rows(stage, Mr, dc0, P, lam, c, x, y, rows, have_prev, wb, is_real, 
     ``iters`` Newton steps; stage 2: the ascent of ``iters`` steps with ``newton_iters`` Newton
     steps each; stage 3: a tracked re-evaluation (tolerance rtol), then ``iters`` Newton steps.
     """
+    ew = _eval_workspace(Mr.shape[1], Mr.shape[2], c.shape[1])
     for i in range(rows.size):
         r = rows[i]
+        lr, cr, xr, yr = lam[r], c[r], x[r], y[r]
         if stage == 0 or stage == 3:  # (stage 3 always tracks)
-            lam[r], c[r], x[r], y[r] = _eval_row(Mr[r], dc0[r], P[r], wb, is_real, sw, sz, sb,
-                                                 stage == 3 or have_prev[r], lam[r], x[r], y[r], rtol, i % 2)
+            lr, cr, xr, yr = _eval_row(Mr[r], dc0[r], P[r], wb, is_real, sw, sz, sb, stage == 3 or have_prev[r], lr,
+                                       xr, yr, rtol, i % 2, ew)
         if stage == 2:
-            lam[r], c[r], x[r], y[r] = _ascent_row(Mr[r], dc0[r], P[r], lam[r], c[r], x[r], y[r], wb, is_real, sw, sz,
-                                                   sb, iters, newton_iters, rtol, real_enough)
+            lr, cr, xr, yr = _ascent_row(Mr[r], dc0[r], P[r], lr, cr, xr, yr, wb, is_real, sw, sz, sb, iters,
+                                         newton_iters, rtol, real_enough, ew)
         else:
-            lam[r], c[r], x[r], y[r] = _newton_row(Mr[r], dc0[r], P[r], lam[r], c[r], x[r], y[r], wb, is_real, sw, sz,
-                                                   sb, iters, rtol, real_enough)
+            lr, cr, xr, yr = _newton_row(Mr[r], dc0[r], P[r], lr, cr, xr, yr, wb, is_real, sw, sz, sb, iters, rtol,
+                                         real_enough, ew)
+        lam[r] = lr
+        c[r] = cr
+        x[r] = xr
+        y[r] = yr
