@@ -58,7 +58,7 @@ def supported(lay: Layout) -> bool:
 # is imported then, not with maglev.  Callees come first: a kernel's calls resolve to the
 # compiled globals.
 _KERNELS = ("_eig_workspace", "_tridiagonal_ql", "_eig_values", "_eig_vector", "_hermitian_eig", "_finite_matrix", "_no_value", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
-            "_descend_rows", "_objective_rows")
+            "_descend_rows", "_objective_rows", "_top_pairs")
 
 
 def jit_in_place(namespace: dict, names) -> None:
@@ -615,6 +615,32 @@ def _objective_rows(kind, Mn, rows, zb, wb, sw, sz, sb, nb, P, t):
     return f, grad, ex
 
 
+def _top_pairs(M, zb, wb, X):
+    """sigma_max of D_z M D_w^-1 at log-scalings X (rows) and its right singular vector, from A^H A."""
+    F, nz, nw = M.shape
+    smax = np.empty(F)
+    V = np.empty((F, nw), dtype=np.complex128)
+    ws = _eig_workspace(nw)
+    lam = np.empty(nw)
+    gram = np.empty((nw, nw), dtype=np.complex128)
+    ms = np.empty((nz, nw), dtype=np.complex128)
+    for r in range(F):
+        for i in range(nz):
+            for j in range(nw):
+                ms[i, j] = M[r, i, j] * (np.exp(X[r, zb[i]]) * np.exp(-X[r, wb[j]]))
+        for a in range(nw):
+            for c in range(a + 1):
+                acc = 0.0j
+                for i in range(nz):
+                    acc += np.conj(ms[i, a]) * ms[i, c]
+                gram[a, c] = acc
+                gram[c, a] = np.conj(acc)
+        _eig_values(gram, lam, ws)
+        smax[r] = np.sqrt(max(lam[nw - 1], 0.0))
+        _eig_vector(ws, nw - 1, V[r])
+    return smax, V
+
+
 class CompiledDescent:
     """A descent's stages and objective on the matrices ``M``, compiled per row.
 
@@ -678,6 +704,26 @@ class CompiledDescent:
         """
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         return _objective_rows(self.kind, self.M, idx, *self._layout(), np.ascontiguousarray(p, dtype=float), float(t))
+
+    def top_pairs(self, x):
+        """The largest singular value of ``D_z M D_w^-1`` per row and its right singular vector.
+
+        From the eigendecomposition of the Gram matrix (its largest eigenvalue is as accurate
+        as the SVD's largest singular value); for the complex bound's final, exact value.
+
+        Parameters
+        ----------
+        x : ndarray, shape (F, nb)
+            Log-scalings, one row per matrix of ``M``.
+
+        Returns
+        -------
+        smax : ndarray, shape (F,)
+            ``sigma_max``.
+        v : ndarray, complex, shape (F, nw)
+            Unit right singular vectors (phase arbitrary).
+        """
+        return _top_pairs(self.M, self.zb, self.wb, np.ascontiguousarray(x, dtype=float))
 
     def __call__(self, fun, p0, free, tol, max_iter, step_max, temperatures=TEMPERATURES, stop_below=-np.inf,
                  rows=None):

@@ -244,6 +244,7 @@ def complex_upper(M, lay, tol, max_iter, stop_below=None):
     free = np.ones(nb + ns, dtype=bool)
     free[nb - 1] = False
     stop = -np.inf if stop_below is None else 2.0 * np.log(np.maximum(stop_below, 1e-300))
+    stages = None
     if many_blocks(lay):
         p = warm_started_descent(lambda idx, q, t: _complex_objective_gram(M[idx], lay, q, t), p0, free,
                                  max(tol, _MANY_TOL), min(max_iter, _MANY_ITERS), stop_below=stop,
@@ -264,15 +265,19 @@ def complex_upper(M, lay, tol, max_iter, stop_below=None):
         p = p0
     x, sh = p[:, :nb], p[:, nb:]
     Ks = shape_factors(lay, sh) if lay.rep else None
-    # The bound is the exact sigma_max at the returned D (one SVD, no smoothing).
-    _, s, Vh = np.linalg.svd(scale(M, lay, x, Ks), full_matrices=False)
-    v = Vh[:, 0, :].conj()
+    # The bound is the exact sigma_max at the returned D (one SVD, no smoothing; on the
+    # compiled path from the Gram matrix, as accurate for the largest singular value).
+    if hasattr(stages, "top_pairs"):
+        smax, v = stages.top_pairs(x)
+    else:
+        _, s, Vh = np.linalg.svd(scale(M, lay, x, Ks), full_matrices=False)
+        smax, v = s[:, 0], Vh[:, 0, :].conj()
     dw = np.exp(x @ lay.Ew.T)
     b0, w0 = v / dw, v * dw
     for (_, _, wi, _, _), K in zip(lay.rep, Ks or []):
         b0[:, wi] = np.linalg.solve(K, b0[:, wi, None])[:, :, 0]
         w0[:, wi] = (_ct(K) @ w0[:, wi, None])[:, :, 0]
-    return _effective_log_d(lay, x, sh), sh, s[:, 0], (b0, w0)
+    return _effective_log_d(lay, x, sh), sh, smax, (b0, w0)
 
 
 def _effective_log_d(lay, x, s):
