@@ -178,3 +178,14 @@ def test_hermitian_eig_matches_lapack(n):
         np.testing.assert_allclose(lam / size, ref / size, atol=1e-14 * n)
         np.testing.assert_allclose(V.conj().T @ V, np.eye(n), atol=1e-14 * n)
         assert np.abs(H @ V - V * lam).max() <= 1e-14 * n * size
+
+
+def test_compiled_osborne_sweeps_match_the_numpy_sweeps():
+    # upper._osborne with the compiled sweeps (the compiled path's start) against its numpy loop
+    rng = np.random.default_rng(8)
+    st = BlockStructure.of([Block("r1", "real_scalar"), Block("F", "complex_full", n_w=2, n_z=2),
+                            Block("c", "complex_scalar")])
+    lay = Layout(st)
+    M = np.moveaxis(_crandn(rng, st.n_z, st.n_w, 30), -1, 0) * np.exp(rng.normal(0, 3, (30, 1, st.n_w)))
+    kernel = compiled_descent.CompiledDescent(M, lay, compiled_descent.COMPLEX, 6)
+    np.testing.assert_allclose(upper._osborne(M, lay, kernel=kernel), upper._osborne(M, lay), atol=1e-12)

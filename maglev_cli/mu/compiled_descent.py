@@ -58,7 +58,7 @@ def supported(lay: Layout) -> bool:
 # is imported then, not with maglev.  Callees come first: a kernel's calls resolve to the
 # compiled globals.
 _KERNELS = ("_eig_workspace", "_tridiagonal_ql", "_eig_values", "_eig_vector", "_hermitian_eig", "_finite_matrix", "_no_value", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
-            "_descend_rows", "_objective_rows", "_top_pairs")
+            "_descend_rows", "_objective_rows", "_osborne_sweeps", "_top_pairs")
 
 
 def jit_in_place(namespace: dict, names) -> None:
@@ -615,6 +615,29 @@ def _objective_rows(kind, Mn, rows, zb, wb, sw, sz, sb, nb, P, t):
     return f, grad, ex
 
 
+def _osborne_sweeps(N2, sweeps, log_d_max):
+    """upper._osborne's coordinate sweeps on the block-norm matrices N2 (F, nb, nb; zero diagonal), per row."""
+    F, nb, _ = N2.shape
+    x = np.zeros((F, nb))
+    d2 = np.empty(nb)
+    for f in range(F):
+        for _ in range(sweeps):
+            for i in range(nb):
+                for j in range(nb):
+                    d2[j] = np.exp(2.0 * x[f, j])
+                row = 0.0
+                col = 0.0
+                for j in range(nb):
+                    row += N2[f, i, j] / d2[j]
+                    col += N2[f, j, i] * d2[j]
+                if row > 1e-300 and col > 1e-300:
+                    x[f, i] = 0.25 * np.log(col / row)
+            last = x[f, nb - 1]
+            for j in range(nb):
+                x[f, j] = min(max(x[f, j] - last, -log_d_max), log_d_max)
+    return x
+
+
 def _top_pairs(M, zb, wb, X):
     """sigma_max of D_z M D_w^-1 at log-scalings X (rows) and its right singular vector, from A^H A."""
     F, nz, nw = M.shape
@@ -704,6 +727,25 @@ class CompiledDescent:
         """
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         return _objective_rows(self.kind, self.M, idx, *self._layout(), np.ascontiguousarray(p, dtype=float), float(t))
+
+    def osborne(self, N2, sweeps, log_d_max):
+        """:func:`maglev_cli.mu.upper._osborne`'s sweeps on the block-norm matrices ``N2`` (F, nb, nb), compiled.
+
+        Parameters
+        ----------
+        N2 : ndarray, shape (F, nb, nb)
+            Squared block norms ``||M[z_i, w_j]||_F^2`` with a zero diagonal.
+        sweeps : int
+            Coordinate sweeps over the blocks.
+        log_d_max : float
+            Bound on ``|log d|``.
+
+        Returns
+        -------
+        ndarray, shape (F, nb)
+            Log-scalings, last block 0.
+        """
+        return _osborne_sweeps(np.ascontiguousarray(N2, dtype=float), int(sweeps), float(log_d_max))
 
     def top_pairs(self, x):
         """The largest singular value of ``D_z M D_w^-1`` per row and its right singular vector.

@@ -108,11 +108,13 @@ def _compiled(M, lay, kind):
     return compiled_descent.CompiledDescent(M, lay, code, _BACKTRACKS)
 
 
-def _osborne(M: np.ndarray, lay: Layout, sweeps: int = 12) -> np.ndarray:
+def _osborne(M: np.ndarray, lay: Layout, sweeps: int = 12, kernel=None) -> np.ndarray:
     """Osborne balancing of the block-norm matrix: warm start for log d, shape (F, nb).
 
     N_ij = ||M[z_i, w_j]||_F.  Coordinate descent on sum_ij (d_i N_ij / d_j)^2:
     the minimizing d_i satisfies d_i^4 = sum_{j!=i} N_ji^2 d_j^2 / sum_{j!=i} N_ij^2 / d_j^2.
+    With ``kernel`` (a CompiledDescent), the sweeps run compiled per frequency (the same
+    updates; on the ball's loop 9 ms of Python-level passes over the grid, issue 17).
     """
     F, nb = M.shape[0], lay.nb
     x = np.zeros((F, nb))
@@ -128,6 +130,8 @@ def _osborne(M: np.ndarray, lay: Layout, sweeps: int = 12) -> np.ndarray:
         N2 = np.einsum("zi,fzw,wj->fij", lay.Ez, np.abs(M) ** 2, lay.Ew)
     idx = np.arange(nb)
     N2[:, idx, idx] = 0.0
+    if kernel is not None:
+        return kernel.osborne(N2, sweeps, LOG_D_MAX)
     N2T = np.swapaxes(N2, 1, 2)
     if many_blocks(lay):
         N2T = np.ascontiguousarray(N2T)  # columns read as contiguous rows
@@ -240,19 +244,20 @@ def complex_upper(M, lay, tol, max_iter, stop_below=None):
     """
     nb, ns = lay.nb, n_shape(lay)
     F = M.shape[0]
-    p0 = np.concatenate([_osborne(M, lay), np.zeros((F, ns))], axis=1)
+    stages = None
+    if not many_blocks(lay) and (nb > 1 or ns) and _COMPILED and compiled_descent.supported(lay) and lay.any_real:
+        stages = _compiled(M, lay, "complex")
+    p0 = np.concatenate([_osborne(M, lay, kernel=stages), np.zeros((F, ns))], axis=1)
     free = np.ones(nb + ns, dtype=bool)
     free[nb - 1] = False
     stop = -np.inf if stop_below is None else 2.0 * np.log(np.maximum(stop_below, 1e-300))
-    stages = None
     if many_blocks(lay):
         p = warm_started_descent(lambda idx, q, t: _complex_objective_gram(M[idx], lay, q, t), p0, free,
                                  max(tol, _MANY_TOL), min(max_iter, _MANY_ITERS), stop_below=stop,
                                  temperatures=_MANY_TEMPS)
         p[:, :nb] = np.clip(p[:, :nb], -LOG_D_MAX, LOG_D_MAX)
     elif nb > 1 or ns:
-        if _COMPILED and compiled_descent.supported(lay) and lay.any_real:
-            stages = _compiled(M, lay, "complex")
+        if stages is not None:
             fun = stages.objective
         else:
             stages = _merging_bfgs
