@@ -14,13 +14,24 @@ scaling, stopping tests and best-exact-value bookkeeping) on one of two objectiv
 - :func:`_mixed_objective`: :func:`maglev_cli.mu.upper._mixed_objective` with the
   ``asinh`` parametrization of G of :func:`maglev_cli.mu.upper._mixed_descent`
   (Fan, Tits and Doyle 1991 for the bound, the gradient as derived there);
-- :func:`_complex_objective`: :func:`maglev_cli.mu.upper._complex_objective`, the
-  smoothed ``log sigma_max^2`` of ``D M D^-1`` (Doyle 1982).
+- :func:`_complex_objective`: :func:`maglev_cli.mu.upper._complex_objective_gram`, the
+  smoothed ``log sigma_max^2`` of ``D M D^-1`` (Doyle 1982) from the eigendecomposition
+  of the Gram matrix.
+
+Both objectives are written as explicit loops (at the ball's 5 x 5, numba's BLAS calls
+and array expressions cost more than their arithmetic) and take their eigenvalues from
+:func:`_eig_values`, a Householder tridiagonalization with implicit QL (2.5 us at n = 5
+against 4.4 us for numba's LAPACK eigh and 3.8 us for zheev called directly), with the
+eigenvectors computed only for the eigenvalues the smoothed maximum weights.  With
+:meth:`CompiledDescent.osborne` (the start) and :meth:`CompiledDescent.top_pairs` (the
+final exact value) the whole complex bound of a mixed structure runs here.  On the
+ball's loop (1000 frequencies, ``bench/mu_mixed.py``) these took the complex bound from
+0.074 to 0.032 s and the mixed one from 0.113 to 0.057 s.
 
 The formulas are the numpy ones; the results agree with the numpy descent to
-rounding (the decompositions come from another LAPACK call path), not bit for bit:
-where the non-convex mixed descent takes another path, a few frequencies end up to
-1e-3 apart, either way.  tests/test_mu_compiled_descent.py compares the two.
+rounding, not bit for bit: where the non-convex mixed descent takes another path, a
+few frequencies end up to 1e-3 apart, either way.  tests/test_mu_compiled_descent.py
+compares the two, and the eigendecomposition with LAPACK's.
 
 Why our own code: the descent is ours (:mod:`maglev_cli.mu.descent`); numba (a
 well-kept JIT compiler for numpy code) compiles it, with its machine code cached

@@ -1,4 +1,4 @@
-"""Two-sided inverse iteration compiled per matrix (numba): the eigenpair tracking of the real-block lower bound.
+"""The real-block lower bound's eigenpair tracking and search, compiled per matrix (numba).
 
 :func:`maglev_cli.mu.real._inverse_iteration` follows an eigenpair of ``M Delta`` from
 one step of the lower-bound search to the next, on all candidate rows at once.  The
@@ -12,6 +12,14 @@ on both residuals) row by row in compiled code, with its own LU factorization wi
 partial pivoting so that a singular shift ends only its own row (the batched version
 stops every row when one ``inv`` fails).  Results agree with the batched numpy code to
 rounding; tests/test_mu_real.py checks both against LAPACK's ``eig``.
+
+:func:`search_rows` runs the stages of :func:`maglev_cli.mu.real.certify_real` (the
+first eigen-evaluation, Newton steps on ``Im lambda = 0``, the projected ascent, the
+exact re-tracking) one row at a time with the same updates as the batched code
+(``real._RealEig``, ``real._newton_real``, ``real._free_step``); the choice of rows
+between the stages and the final certificate stay in numpy.  On the ball's loop
+(1000 frequencies) the real-block certificate went from 0.083 to 0.065 s, with the
+same lower bounds to 1e-11.
 
 Why our own code: see :mod:`maglev_cli.mu.compiled_descent` (numba, cached machine code,
 imported on first use only).

@@ -13,7 +13,9 @@ The eigenvalue is followed from step to step by two-sided inverse iteration
 (one batched 5x5 inverse per step) rather than a batched eig (about 15 times
 the cost); a full decomposition is needed only to pick the eigenvalue at a cold
 start and where tracking fails.  Tracking is loose (_TRACK_SEARCH) during the
-search and tight (_TRACK_EXACT) for the pairs that are certified.
+search and tight (_TRACK_EXACT) for the pairs that are certified.  With ``_COMPILED``
+the search stages run row by row in compiled code (:func:`maglev_cli.mu.compiled_tracking.search_rows`,
+the same updates); the batched functions here are their reference.
 """
 
 from __future__ import annotations
@@ -31,9 +33,9 @@ _REAL_ENOUGH = 1e-13
 # relative eigen-residuals of the tracked pairs: during the search, and when certified
 _TRACK_SEARCH = 1e-8
 _TRACK_EXACT = 1e-12
-# The eigenpair tracking compiled per row (mu/compiled_tracking.py, numba): the search
-# makes many calls on few rows, where a batched call costs far more than its rows.
-# False: the batched numpy iteration (_inverse_iteration).
+# The eigenpair tracking and the search stages compiled per row (mu/compiled_tracking.py,
+# numba): the search makes many calls on few rows, where a batched call costs far more
+# than its rows.  False: the batched numpy code (_inverse_iteration, _newton_real, the ascent).
 _COMPILED = True
 
 

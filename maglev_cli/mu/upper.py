@@ -68,7 +68,9 @@ _USE_NEWTON = False
 # 0.239 s batched, 0.031 s compiled).  Complex-only structures (the beam's, the
 # stage's) keep the batched descent: their bounds cost little, and importing numba and
 # loading the compiled code would add about a second to each process (the beam's
-# design 9.8 -> 10.7 s when they were compiled too).  False: numpy for every structure.
+# design 9.8 -> 10.7 s when they were compiled too).  On that path the complex bound's start
+# (Osborne's sweeps) and final exact value (sigma_max and its vector from the Gram matrix)
+# are compiled too.  False: numpy for every structure.
 _COMPILED = True
 _NEWTON_TOL = 1e-3
 _NEWTON_ITERS = 30
