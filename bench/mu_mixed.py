@@ -27,8 +27,11 @@ that case and prints the 25 most expensive functions (cumulative time).
 per seed); ``--newton`` times the mixed bound's Newton descent (opt-in, see mu/upper.py).
 ``--floor CASE`` counts the LAPACK decompositions one ``mu_bounds`` call makes on that
 case (rows per frequency, by routine and matrix shape) and times those decompositions
-alone, batched over 1000 rows as numpy runs them: the part of the cost that no amount
-of Python-level tuning removes, in units of one SVD per frequency (:func:`lapack_floor`).
+alone, batched over 1000 rows as numpy runs them, in units of one SVD per frequency
+(:func:`lapack_floor`): the floor of the numpy path (54.5x on ``ball_spec``).  The compiled
+path goes below it by replacing the descents' decompositions with its own small
+eigendecomposition and the real-block search's batched calls with per-row code
+(maglev_cli/mu/compiled_descent.py, compiled_tracking.py).
 Timings on this shared 2-core machine vary with the load of other
 processes by up to a factor of two: compare runs made at the same time.
 """
@@ -114,8 +117,8 @@ _DECOMPOSITIONS = ("svd", "eigh", "eigvalsh", "eig", "eigvals", "inv", "solve")
 def lapack_floor(M: np.ndarray, st, omega: np.ndarray) -> list[tuple[str, tuple, float, float]]:
     """The decompositions of one ``mu_bounds(M, st)`` call and their cost alone.
 
-    Every call of the routines in ``_DECOMPOSITIONS`` is counted (on the numpy path of
-    the mixed descent, whose decompositions the compiled one repeats) by routine, matrix
+    Every call of the routines in ``_DECOMPOSITIONS`` is counted (on the numpy path, with
+    the compiled code switched off) by routine, matrix
     shape and, for the SVD, whether singular vectors are computed, weighted by its
     number of matrices (the batch size).  Each kind is then timed on a batch of 1000
     random matrices of its shape (Hermitian positive definite for ``eigh`` and
