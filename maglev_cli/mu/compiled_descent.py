@@ -68,7 +68,8 @@ def supported(lay: Layout) -> bool:
 # The kernels below are plain functions until the first use compiles them (jit_in_place): numba
 # is imported then, not with maglev.  Callees come first: a kernel's calls resolve to the
 # compiled globals.
-_KERNELS = ("_eig_workspace", "_tridiagonal_ql", "_eig_values", "_eig_vector", "_hermitian_eig", "_finite_matrix", "_no_value", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
+_KERNELS = ("_eig_workspace", "_tridiagonal_ql", "_eig_values", "_eig_vector", "_hermitian_eig", "_finite_matrix",
+            "_no_value", "_scaled_gram", "_mixed_objective", "_complex_objective", "_objective", "_descend_row",
             "_descend_rows", "_objective_rows", "_osborne_sweeps", "_top_pairs")
 
 
@@ -321,6 +322,29 @@ def _no_value(grad):
     return np.inf, np.inf
 
 
+def _scaled_gram(M, zb, wb, x, dz, dw, ms, gram):
+    """``ms = D_z M D_w^-1`` (d = exp x per block, one exponential per index) and ``gram = ms^H ms``
+    (computed on the lower triangle, mirrored); False when ``ms`` is not finite (gram then unset)."""
+    nz, nw = M.shape
+    for i in range(nz):
+        dz[i] = np.exp(x[zb[i]])
+    for j in range(nw):
+        dw[j] = np.exp(-x[wb[j]])
+    for i in range(nz):
+        for j in range(nw):
+            ms[i, j] = M[i, j] * (dz[i] * dw[j])
+    if not _finite_matrix(ms):
+        return False
+    for a in range(nw):
+        for c in range(a + 1):
+            acc = 0.0j
+            for i in range(nz):
+                acc += np.conj(ms[i, a]) * ms[i, c]
+            gram[a, c] = acc
+            gram[c, a] = np.conj(acc)
+    return True
+
+
 def _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad, ws):
     """Smoothed lambda_max of the mixed-bound matrix at p = [x, asinh g]; its gradient in ``grad``.
 
@@ -334,26 +358,15 @@ def _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad, ws):
     nz, nw = M.shape
     dz = np.empty(nz)
     dw = np.empty(nw)
-    for i in range(nz):
-        dz[i] = np.exp(p[zb[i]])
-    for j in range(nw):
-        dw[j] = np.exp(-p[wb[j]])
     ms = np.empty((nz, nw), dtype=np.complex128)
-    for i in range(nz):
-        for j in range(nw):
-            ms[i, j] = M[i, j] * (dz[i] * dw[j])
+    # H = M'^H M', then + j (G M' - (G M')^H) with (G M')[sw_q, :] = g_q M'[sz_q, :] on the lower triangle
+    H = np.empty((nw, nw), dtype=np.complex128)
+    if not _scaled_gram(M, zb, wb, p, dz, dw, ms, H):
+        return _no_value(grad)
     npos = sw.size
     gv = np.empty(npos)
     for q in range(npos):
         gv[q] = np.sinh(min(max(p[nb + sb[q]], -ASINH_G_MAX), ASINH_G_MAX))
-    # H = M'^H M' (lower triangle, mirrored), then + j (G M' - (G M')^H) with (G M')[sw_q, :] = g_q M'[sz_q, :]
-    H = np.empty((nw, nw), dtype=np.complex128)
-    for a in range(nw):
-        for c in range(a + 1):
-            acc = 0.0j
-            for i in range(nz):
-                acc += np.conj(ms[i, a]) * ms[i, c]
-            H[a, c] = acc
     for q in range(npos):
         r, z = sw[q], sz[q]
         for c in range(nw):
@@ -427,24 +440,10 @@ def _complex_objective(M, zb, wb, nb, p, t, grad, ws):
     nz, nw = M.shape
     dz = np.empty(nz)
     dw = np.empty(nw)
-    for i in range(nz):
-        dz[i] = np.exp(p[zb[i]])
-    for j in range(nw):
-        dw[j] = np.exp(-p[wb[j]])
     ms = np.empty((nz, nw), dtype=np.complex128)
-    for i in range(nz):
-        for j in range(nw):
-            ms[i, j] = M[i, j] * (dz[i] * dw[j])
-    if not _finite_matrix(ms):
+    gram = np.empty((nw, nw), dtype=np.complex128)
+    if not _scaled_gram(M, zb, wb, p, dz, dw, ms, gram):
         return _no_value(grad)
-    gram = np.empty((nw, nw), dtype=np.complex128)  # the lower triangle is what _eigh reads
-    for a in range(nw):
-        for c in range(a + 1):
-            acc = 0.0j
-            for i in range(nz):
-                acc += np.conj(ms[i, a]) * ms[i, c]
-            gram[a, c] = acc
-            gram[c, a] = np.conj(acc)
     lam = np.empty(nw)
     _eig_values(gram, lam, ws)
     vk = np.empty(nw, dtype=np.complex128)
@@ -656,19 +655,15 @@ def _top_pairs(M, zb, wb, X):
     V = np.empty((F, nw), dtype=np.complex128)
     ws = _eig_workspace(nw)
     lam = np.empty(nw)
+    dz = np.empty(nz)
+    dw = np.empty(nw)
     gram = np.empty((nw, nw), dtype=np.complex128)
     ms = np.empty((nz, nw), dtype=np.complex128)
     for r in range(F):
-        for i in range(nz):
-            for j in range(nw):
-                ms[i, j] = M[r, i, j] * (np.exp(X[r, zb[i]]) * np.exp(-X[r, wb[j]]))
-        for a in range(nw):
-            for c in range(a + 1):
-                acc = 0.0j
-                for i in range(nz):
-                    acc += np.conj(ms[i, a]) * ms[i, c]
-                gram[a, c] = acc
-                gram[c, a] = np.conj(acc)
+        if not _scaled_gram(M[r], zb, wb, X[r], dz, dw, ms, gram):
+            smax[r] = np.inf
+            V[r, :] = 0.0
+            continue
         _eig_values(gram, lam, ws)
         smax[r] = np.sqrt(max(lam[nw - 1], 0.0))
         _eig_vector(ws, nw - 1, V[r])
