@@ -52,7 +52,7 @@ designs:
     method: dk_iteration
     description: D-K with the real blocks treated as complex in the D fit, mixed mu in the analysis (section 5)
     max_iterations: 4          # tries (K steps); the paper stops after 3 iterations (here the second reaches
-                               # 0.7467; the tries after it, from the best, do not improve on it)
+                               # 0.72-0.76, 0.7526 on 2026-12-18; the tries after it do not improve on it)
     d_order: auto
     # No hand-tuned initial_d: the channels mix metres, volts and amperes, and with D = I the first
     # H-infinity problem is dominated by the gain from w_perf (m) to z_coil (V) (gamma 9e4, mu 1392).
