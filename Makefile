@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	@# machines) pip writes no .pyc and every run recompiles python-control, scipy and pydantic
 	@# from source (2-4 s of each start-up; a misspelt spec then takes 1.2 s instead of 0.3 s).
 	$(PY) -m compileall -q -j 0 $(VENV)/lib/python*/site-packages maglev_cli > /dev/null || true
-	@# The mixed-mu kernels are compiled by numba on first use (about 25 s once; cached beside
+	@# The mixed-mu kernels are compiled by numba on first use (about 45 s once; cached beside
 	@# maglev_cli/mu/): here, so that a first design does not pause for it.
 	$(PY) -c "from maglev_cli.mu.bounds import compile_kernels; print(f'compiled the mixed-mu kernels (numba) in {compile_kernels():.1f} s')"
 	touch $(STAMP)

@@ -241,7 +241,7 @@ def compile_kernels() -> float:
 
     The first mixed-mu computation of an installation compiles the descent and tracking
     kernels (:mod:`maglev_cli.mu.compiled_descent`, :mod:`maglev_cli.mu.compiled_tracking`;
-    about 25 s on the 2-core machine), and numba caches the machine code beside the
+    about 45 s on the 2-core machine), and numba caches the machine code beside the
     modules; later processes load it.  This runs one small mixed problem (a real and a
     complex scalar block on 40 frequencies) so that the pause happens at set-up, not in
     a user's first design.

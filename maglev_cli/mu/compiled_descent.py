@@ -35,7 +35,7 @@ compares the two, and the eigendecomposition with LAPACK's.
 
 Why our own code: the descent is ours (:mod:`maglev_cli.mu.descent`); numba (a
 well-kept JIT compiler for numpy code) compiles it, with its machine code cached
-beside this module after the first use (``cache=True``; about 25 s once per
+beside this module after the first use (``cache=True``; about 45 s once per
 installation, then about 0.5 s per process to import numba and load it).  numba
 is imported, and the kernels compiled, on the first use (:func:`jit_in_place`, called by
 :class:`CompiledDescent`): ``maglev`` starts without it, and a process whose structures
