@@ -189,3 +189,21 @@ def test_compiled_osborne_sweeps_match_the_numpy_sweeps():
     M = np.moveaxis(_crandn(rng, st.n_z, st.n_w, 30), -1, 0) * np.exp(rng.normal(0, 3, (30, 1, st.n_w)))
     kernel = compiled_descent.CompiledDescent(M, lay, compiled_descent.COMPLEX, 6)
     np.testing.assert_allclose(upper._osborne(M, lay, kernel=kernel), upper._osborne(M, lay), atol=1e-12)
+
+
+def test_top_pairs_match_the_svd():
+    # the compiled complex bound's final value: sigma_max and its right singular vector of
+    # D M D^-1 from the Gram matrix, against LAPACK's SVD (the vector up to its phase)
+    rng = np.random.default_rng(9)
+    st = BlockStructure.of([Block("r1", "real_scalar"), Block("F", "complex_full", n_w=2, n_z=3),
+                            Block("c", "complex_scalar")])
+    lay = Layout(st)
+    M = np.moveaxis(_crandn(rng, st.n_z, st.n_w, 40), -1, 0)
+    x = rng.normal(0, 2, (40, lay.nb))
+    x[:, -1] = 0.0
+    kernel = compiled_descent.CompiledDescent(M, lay, compiled_descent.COMPLEX, 6)
+    smax, v = kernel.top_pairs(x)
+    _, s, Vh = np.linalg.svd(upper.scale(M, lay, x), full_matrices=False)
+    np.testing.assert_allclose(smax, s[:, 0], rtol=1e-12)
+    overlap = np.abs(np.einsum("fi,fi->f", np.conj(Vh[:, 0, :].conj()), v))
+    np.testing.assert_allclose(overlap, 1.0, atol=1e-10)

@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from maglev_cli.mu import real
 from maglev_cli.mu.bounds import mu_bounds
+from maglev_cli.mu.common import Layout
 from maglev_cli.mu.lmi_bound import lmi_mixed_upper
 from maglev_cli.mu.compiled_tracking import track_rows
 from maglev_cli.mu.real import _inverse_iteration
@@ -164,3 +166,33 @@ def test_lapack_floor_counts_the_decompositions_of_the_bounds():
     assert by_kind["eigh"][1] > 1.0  # the mixed descent: one eigh per objective row
     assert all(cost > 0 for _, _, _, cost in table)
     assert [r[3] for r in table] == sorted((r[3] for r in table), reverse=True)
+
+
+def test_compiled_real_search_gives_the_batched_search_lower_bound(monkeypatch):
+    # certify_real's search stages compiled per row (compiled_tracking.search_rows) against the
+    # batched numpy stages they port (real._COMPILED = False), from the same starts: the same
+    # certified lower bound per row (up to the rounding of the two eigen-solvers), on rows
+    # with and without a start to track from, and every compiled certificate checked anew
+    omega, M, st = _ball_like(120)
+    lay = Layout(st)
+    Mf = np.ascontiguousarray(np.moveaxis(M, -1, 0))
+    rng = np.random.default_rng(7)
+    R = 300
+    fidx = rng.integers(0, Mf.shape[0], R)
+    delta = np.zeros((R, lay.nw, lay.nz), dtype=complex)
+    delta[:, lay.wi, lay.zi] = np.exp(2j * np.pi * rng.random((R, lay.zi.size))) * rng.uniform(0.2, 1.0, (R, 1))
+    out = {}
+    for compiled in (False, True):
+        monkeypatch.setattr(real, "_COMPILED", compiled)
+        lo, worst, pair = real.certify_real(Mf, lay, fidx, delta)
+        lo2, _, _ = real.certify_real(Mf, lay, fidx, delta, start=(np.where(lo > 0, 1.0, 0.5) + 0j, pair[1], pair[2]))
+        out[compiled] = (lo, worst, lo2)
+    (l0, _, t0), (l1, w1, t1) = out[False], out[True]
+    assert np.sum(l1 > 0) >= 0.5 * R
+    same = np.abs(l1 - l0) <= 1e-8 * np.maximum(l0, 1e-300)
+    assert same.mean() >= 0.98, f"{np.sum(~same)} of {R} rows differ"
+    same_t = np.abs(t1 - t0) <= 1e-8 * np.maximum(t0, 1e-300)
+    assert same_t.mean() >= 0.98
+    ok = l1 > 0
+    smin = np.linalg.svd(np.eye(lay.nz) - Mf[fidx[ok]] @ w1[ok], compute_uv=False)[:, -1]
+    assert np.all(smin <= 1e-7)
