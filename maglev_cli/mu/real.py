@@ -367,10 +367,10 @@ def certify_real(M, lay, fidx, delta, start=None, ascent_iters=None):
     worst = np.where(ok[:, None, None], d / np.where(ok, lam_r, 1.0)[:, None, None], 0.0)
     # certificate: I - M Delta_worst must be singular to working precision
     Mw = ev.Mr @ worst
-    # (relative to 1 + ||M Delta_worst||_2, bounded through the same SVD: ||M Dw|| <= 1 + ||I - M Dw||,
-    # which saves a second SVD per row)
+    # (relative to 1 + ||M Delta_worst||_2, taken from below through the same SVD, so that the test is
+    # never looser than with the norm itself: 1 + ||M Dw|| >= max(1, ||I - M Dw||); saves an SVD per row)
     sv = np.linalg.svd(np.eye(lay.nz) - Mw, compute_uv=False)
-    ok &= sv[:, -1] <= 1e-8 * (2.0 + sv[:, 0])
+    ok &= sv[:, -1] <= 1e-8 * np.maximum(sv[:, 0], 1.0)
     lower = np.where(ok, np.abs(lam_r) / np.where(ok, nrm, 1.0), 0.0)
     worst = np.where(ok[:, None, None], worst, 0.0)
     # M (d / lam_r) x = x: the pair of M Delta_worst has eigenvalue 1
