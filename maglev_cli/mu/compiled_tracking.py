@@ -18,7 +18,7 @@ first eigen-evaluation, Newton steps on ``Im lambda = 0``, the projected ascent,
 exact re-tracking) one row at a time with the same updates as the batched code
 (``real._RealEig``, ``real._newton_real``, ``real._free_step``); the choice of rows
 between the stages and the final certificate stay in numpy.  On the ball's loop
-(1000 frequencies) the real-block certificate went from 0.083 to 0.065 s, with the
+(1000 frequencies) the real-block certificate went from 0.083 to 0.065-0.069 s, with the
 same lower bounds to 1e-11.
 
 Why our own code: see :mod:`maglev_cli.mu.compiled_descent` (numba, cached machine code,
