@@ -322,10 +322,12 @@ def _no_value(grad):
     return np.inf, np.inf
 
 
-def _scaled_gram(M, zb, wb, x, dz, dw, ms, gram):
+def _scaled_gram(M, zb, wb, x, ms, gram):
     """``ms = D_z M D_w^-1`` (d = exp x per block, one exponential per index) and ``gram = ms^H ms``
     (computed on the lower triangle, mirrored); False when ``ms`` is not finite (gram then unset)."""
     nz, nw = M.shape
+    dz = np.empty(nz)
+    dw = np.empty(nw)
     for i in range(nz):
         dz[i] = np.exp(x[zb[i]])
     for j in range(nw):
@@ -356,12 +358,10 @@ def _mixed_objective(M, zb, wb, sw, sz, sb, nb, p, t, grad, ws):
     is above _W_MIN (the others add less than rounding to it).
     """
     nz, nw = M.shape
-    dz = np.empty(nz)
-    dw = np.empty(nw)
     ms = np.empty((nz, nw), dtype=np.complex128)
     # H = M'^H M', then + j (G M' - (G M')^H) with (G M')[sw_q, :] = g_q M'[sz_q, :] on the lower triangle
     H = np.empty((nw, nw), dtype=np.complex128)
-    if not _scaled_gram(M, zb, wb, p, dz, dw, ms, H):
+    if not _scaled_gram(M, zb, wb, p, ms, H):
         return _no_value(grad)
     npos = sw.size
     gv = np.empty(npos)
@@ -433,16 +433,15 @@ def _complex_objective(M, zb, wb, nb, p, t, grad, ws):
 
     Returns (smoothed value, exact log sigma_max^2).  As upper._complex_objective_gram on
     one row: sigma_k^2 = lambda_k(A^H A) with v_k its eigenvectors and u_k = A v_k / sigma_k
-    (the Gram matrix's eigendecomposition costs half an SVD here; squaring the condition
+    (the Gram matrix and its eigendecomposition cost about a third of numba's SVD here: 2.5 us
+    for the eigendecomposition against 7.9 us at n = 5; squaring the condition
     only costs the singular values far below the top, whose weights are zero), and
     d log sigma_k^2 / d x_b = 2 (|u_k|^2 - |v_k|^2) summed over block b's entries.
     """
     nz, nw = M.shape
-    dz = np.empty(nz)
-    dw = np.empty(nw)
     ms = np.empty((nz, nw), dtype=np.complex128)
     gram = np.empty((nw, nw), dtype=np.complex128)
-    if not _scaled_gram(M, zb, wb, p, dz, dw, ms, gram):
+    if not _scaled_gram(M, zb, wb, p, ms, gram):
         return _no_value(grad)
     lam = np.empty(nw)
     _eig_values(gram, lam, ws)
@@ -655,12 +654,10 @@ def _top_pairs(M, zb, wb, X):
     V = np.empty((F, nw), dtype=np.complex128)
     ws = _eig_workspace(nw)
     lam = np.empty(nw)
-    dz = np.empty(nz)
-    dw = np.empty(nw)
     gram = np.empty((nw, nw), dtype=np.complex128)
     ms = np.empty((nz, nw), dtype=np.complex128)
     for r in range(F):
-        if not _scaled_gram(M[r], zb, wb, X[r], dz, dw, ms, gram):
+        if not _scaled_gram(M[r], zb, wb, X[r], ms, gram):
             smax[r] = np.inf
             V[r, :] = 0.0
             continue

@@ -88,8 +88,8 @@ _NEWTON_TEMPS = TEMPERATURES
 # schedule above unchanged.
 # Line searches of the small structures' descents put their remaining step lengths in
 # one objective call once the rejected rows times those lengths are at most _MERGE_ROWS
-# (descent._merged_backtracks: the same result, fewer calls; the objectives of the small
-# structures' objectives are mostly per-call cost: the mixed one on the ball loop about
+# (descent._merged_backtracks: the same result, fewer calls; the small structures'
+# objectives are mostly per-call cost: the mixed one on the ball loop about
 # 150 us per call and 6 us per row; merged, its 735 calls there become 642).
 _MERGE_ROWS = 64
 _MANY_TEMPS = TEMPERATURES[1:4]
